@@ -1,0 +1,1 @@
+"""agent_bridge: one vehicle's companion computer running the coverage law."""

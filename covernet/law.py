@@ -1,0 +1,175 @@
+"""The in-flight law: from in-neighbours' actual positions and observed targets to a setpoint.
+
+For one follower (:class:`FollowerLaw`, what a bridge runs, OSQP warm-started) and for a whole
+fleet at once (:class:`FleetLaw`, batched numpy, what the dry run runs). Both go: zone = simplex
+of the in-neighbours' actual positions -> targets in the zone -> their mass centroid (the
+regenerated targets' when the zone holds none) -> weights by the QP -> setpoint
+``sum_j w_j r_j``. A degenerate zone (coincident or collinear neighbours, as at take-off from a
+grid) keeps the follower's last weights (equal weights before the first decision), so the
+setpoint is always finite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covernet import geometry
+from covernet.network import Network
+from covernet.regeneration import Regenerator
+from covernet.weights import WeightQP, closed_form_weights
+from covernet.zones import TargetIndex
+
+STATE_OK = 0
+STATE_REGENERATED = 1
+STATE_DEGENERATE = 2
+STATE_EMPTY = 3
+STATE_NAMES = {
+    STATE_OK: "ok",
+    STATE_REGENERATED: "regenerated",
+    STATE_DEGENERATE: "degenerate",
+    STATE_EMPTY: "empty",
+}
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One follower's decision.
+
+    Attributes:
+        weights: ``(n+1,)`` in in-neighbour order.
+        setpoint: ``(3,)`` map frame, metres.
+        zone_count: observed targets inside the zone (0 when regenerated or degenerate).
+        state: one of the ``STATE_*`` codes.
+        centroid: ``(n,)`` the centroid the weights were fitted to (NaN if none).
+        solver_ok: False when OSQP did not converge and the closed form stood in.
+    """
+
+    weights: np.ndarray
+    setpoint: np.ndarray
+    zone_count: int
+    state: int
+    centroid: np.ndarray
+    solver_ok: bool = True
+
+
+class FollowerLaw:
+    """One follower's law.
+
+    Args:
+        dim: ``n``.
+        epsilon: lower bound on the weights.
+        solver: ``"osqp"`` (warm-started QP, cross-checked by the closed form) or ``"closed"``.
+    """
+
+    def __init__(self, dim: int, epsilon: float, solver: str = "osqp") -> None:
+        if solver not in ("osqp", "closed"):
+            raise ValueError("solver must be 'osqp' or 'closed'")
+        self.dim = dim
+        self.epsilon = float(epsilon)
+        self.solver = solver
+        self._qp = WeightQP(dim, epsilon) if solver == "osqp" else None
+        self.weights = np.full(dim + 1, 1.0 / (dim + 1))
+        self.disagreements = 0
+
+    def decide(
+        self,
+        neighbours: np.ndarray,
+        points: np.ndarray,
+        intensity: np.ndarray,
+        regenerator: Regenerator | None = None,
+    ) -> Decision:
+        """Decide the setpoint.
+
+        Args:
+            neighbours: ``(n+1, 3)`` in-neighbours' actual positions, map frame, in-neighbour
+                order.
+            points: ``(K, n)`` observed targets (zone-test coordinates); those outside the
+                zone are ignored, so a sensor may answer a larger region.
+            intensity: ``(K,)``.
+            regenerator: regenerates the zone's targets when none is inside; without one an
+                empty zone keeps the last weights.
+        """
+        neighbours = np.asarray(neighbours, dtype=float)
+        zone = neighbours[:, : self.dim]
+        nan = np.full(self.dim, np.nan)
+        if not np.isfinite(neighbours).all() or geometry.degenerate(zone[None])[0]:
+            return Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_DEGENERATE, nan)
+        coords = geometry.barycentric_in(points, zone) if len(points) else np.zeros((0, self.dim + 1))
+        inside = geometry.inside(coords)
+        count = int(inside.sum())
+        if count:
+            t = np.asarray(intensity, dtype=float)[inside]
+            centroid = t @ np.asarray(points, dtype=float)[inside] / t.sum()
+            state = STATE_OK
+        elif regenerator is not None:
+            centroid = regenerator.centroids(zone[None])[0]
+            state = STATE_REGENERATED
+        else:
+            return Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_EMPTY, nan)
+        solver_ok = True
+        closed = closed_form_weights(zone[None], centroid[None], self.epsilon)[0]
+        if self._qp is not None:
+            w, solver_ok = self._qp.solve(zone, centroid)
+            if np.abs(w - closed).max() > 1e-6:
+                # the QP and its closed form disagree: trust the exact one, and count it
+                self.disagreements += 1
+                w = closed
+        else:
+            w = closed
+        self.weights = w
+        return Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok)
+
+
+class FleetLaw:
+    """Every follower's law at once, against the world's targets (the dry run's sensor).
+
+    Args:
+        network: the coverage network.
+        index: the world's targets, indexed in zone-test coordinates.
+        regenerator: regenerates targets for empty zones.
+        epsilon: lower bound on the weights.
+    """
+
+    def __init__(
+        self, network: Network, index: TargetIndex, regenerator: Regenerator, epsilon: float
+    ) -> None:
+        self.network = network
+        self.index = index
+        self.regenerator = regenerator
+        self.epsilon = float(epsilon)
+        k = network.dim + 1
+        self.weights = np.full((len(network.in_neighbours), k), 1.0 / k)
+
+    def decide(self, positions: np.ndarray, leader_setpoints: np.ndarray) -> tuple:
+        """Decide every follower's setpoint from the fleet's actual positions.
+
+        Args:
+            positions: ``(N, 3)`` actual positions, row ``i - 1`` agent ``i``.
+            leader_setpoints: ``(N_B + 1, 3)`` the leaders' fixed targets.
+
+        Returns:
+            ``setpoints`` ``(N, 3)``, ``weights`` ``(N_F, n+1)``, ``zone_count`` ``(N_F,)`` and
+            ``state`` ``(N_F,)`` codes.
+        """
+        net = self.network
+        dim = net.dim
+        nbr = positions[net.in_neighbours - 1]  # (F, n+1, 3)
+        zones = nbr[..., :dim]
+        frames = geometry.simplex_frames(zones)
+        ok = frames[2]
+        centroid, count, _ = self.index.centroids(zones, frames)
+        state = np.full(len(zones), STATE_OK, dtype=np.int8)
+        empty = ok & (count == 0)
+        if empty.any():
+            centroid[empty] = self.regenerator.centroids(zones[empty])
+            state[empty] = STATE_REGENERATED
+        state[~ok] = STATE_DEGENERATE
+        if ok.any():
+            sub = tuple(part[ok] for part in frames)
+            self.weights[ok] = closed_form_weights(zones[ok], centroid[ok], self.epsilon, sub)
+        setpoints = np.empty_like(positions)
+        setpoints[: net.n_boundary + 1] = leader_setpoints
+        setpoints[net.n_boundary + 1 :] = np.einsum("fk,fkc->fc", self.weights, nbr)
+        return setpoints, self.weights.copy(), count, state

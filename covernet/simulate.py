@@ -1,0 +1,111 @@
+"""The whole-fleet dry run: every agent on the exact discretization of the 4th-order closed loop,
+every follower deciding at the control rate from its in-neighbours' actual positions."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from covernet.gains import Gains, discretize
+from covernet.law import FleetLaw
+from covernet.network import Network
+from covernet.regeneration import Regenerator
+from covernet.targets import Targets
+from covernet.zones import TargetIndex, planar
+
+
+@dataclass(frozen=True)
+class Flight:
+    """A dry run's record, sampled at every control tick.
+
+    Attributes:
+        t_s: ``(T,)`` seconds from the start.
+        positions: ``(T, N, 3)`` actual positions, map frame, metres.
+        setpoints: ``(T, N, 3)`` the setpoint each agent tracked from that tick.
+        weights: ``(T, N_F, n+1)``.
+        zone_counts: ``(T, N_F)`` targets seen in each follower's zone.
+        zone_state: ``(T, N_F)`` :mod:`covernet.law` state codes.
+        wall_s: seconds of computer time the run took.
+    """
+
+    t_s: np.ndarray
+    positions: np.ndarray
+    setpoints: np.ndarray
+    weights: np.ndarray
+    zone_counts: np.ndarray
+    zone_state: np.ndarray
+    wall_s: float
+
+
+def simulate(
+    network: Network,
+    targets: Targets,
+    gains: Gains,
+    start_positions: np.ndarray,
+    duration_s: float = 20.0,
+    rate_hz: float = 20.0,
+    epsilon: float = 1e-3,
+    sigma_m: float = 2.0,
+    resolution: int = 6,
+    progress: Callable[[float], None] | None = None,
+    follower_gains: Gains | None = None,
+) -> Flight:
+    """Fly the fleet in process, with no network.
+
+    Args:
+        network: the coverage network; its leaders fly to their fixed targets.
+        targets: the world's targets (the followers see only those in their zones).
+        gains: the tracking law's gains.
+        start_positions: ``(N, 3)`` where every agent starts, at rest.
+        duration_s: flight time, seconds.
+        rate_hz: control rate (decisions and setpoints), Hz.
+        epsilon, sigma_m, resolution: of the weight QP and the regeneration.
+        progress: called with the fraction done, about every 2 % of the run.
+        follower_gains: the followers' gains when they differ from the leaders' (the paper's
+            gains are per agent, ``K_j = diag(k_j,i)``).
+
+    Returns:
+        The :class:`Flight`, ``T = duration * rate + 1`` samples.
+    """
+    started = time.perf_counter()
+    dim = network.dim
+    pts = planar(targets.positions, dim)
+    index = TargetIndex(pts, targets.intensity)
+    law = FleetLaw(network, index, Regenerator(pts, targets.intensity, sigma_m, resolution), epsilon)
+    dt = 1.0 / rate_hz
+    steps = round(duration_s * rate_hz)
+    ad, bd = discretize(gains, dt)
+    ad_f, bd_f = discretize(follower_gains or gains, dt)
+    n_lead = network.n_boundary + 1
+    n = network.n_agents
+    state = np.zeros((4, n, 3))
+    state[0] = start_positions
+    n_f = len(network.in_neighbours)
+    rec_pos = np.empty((steps + 1, n, 3))
+    rec_set = np.empty((steps + 1, n, 3))
+    rec_w = np.empty((steps + 1, n_f, dim + 1))
+    rec_cnt = np.empty((steps + 1, n_f), dtype=np.int32)
+    rec_state = np.empty((steps + 1, n_f), dtype=np.int8)
+    every = max(1, steps // 50)
+    for k in range(steps + 1):
+        setpoints, w, count, zstate = law.decide(state[0], network.leader_positions)
+        rec_pos[k] = state[0]
+        rec_set[k] = setpoints
+        rec_w[k] = w
+        rec_cnt[k] = count
+        rec_state[k] = zstate
+        lead, foll = state[:, :n_lead], state[:, n_lead:]
+        state = np.concatenate(
+            [
+                np.einsum("ij,jnc->inc", ad, lead) + bd[:, None, None] * setpoints[None, :n_lead],
+                np.einsum("ij,jnc->inc", ad_f, foll) + bd_f[:, None, None] * setpoints[None, n_lead:],
+            ],
+            axis=1,
+        )
+        if progress is not None and k % every == 0:
+            progress(k / steps if steps else 1.0)
+    t = np.arange(steps + 1) * dt
+    return Flight(t, rec_pos, rec_set, rec_w, rec_cnt, rec_state, time.perf_counter() - started)

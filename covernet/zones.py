@@ -1,0 +1,233 @@
+"""Which targets lie in which zone: a uniform-grid index of the targets, queried by simplices.
+
+One query answers many zones at once (every follower of a layer, or of the fleet), so planning,
+the whole-fleet dry run and the simulated sensor all use the same code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covernet import geometry
+
+
+@dataclass(frozen=True)
+class ZoneHits:
+    """Targets found in a batch of zones.
+
+    Attributes:
+        owner: ``(K,)`` index of the zone of each hit.
+        index: ``(K,)`` index of the target (into the indexed target arrays).
+        coords: ``(K, n+1)`` the target's barycentric coordinates in its zone.
+    """
+
+    owner: np.ndarray
+    index: np.ndarray
+    coords: np.ndarray
+
+
+class TargetIndex:
+    """A CSR grid over target points in ``R^n``.
+
+    Args:
+        points: ``(H, n)`` target coordinates in metres (for n = 2 the horizontal x, y).
+        intensity: ``(H,)`` in (0, 1].
+        per_cell: the average number of targets a cell should hold.
+    """
+
+    def __init__(self, points: np.ndarray, intensity: np.ndarray, per_cell: float = 4.0) -> None:
+        self.points = np.ascontiguousarray(points, dtype=float)
+        self.intensity = np.ascontiguousarray(intensity, dtype=float)
+        _h, n = self.points.shape
+        self.dim = n
+        self.lo = self.points.min(axis=0)
+        self._per_cell = per_cell
+        self._grid_built = False
+
+    def _build_grid(self) -> None:
+        """The CSR grid, built on the first query that needs it."""
+        h, n = self.points.shape
+        extent = np.maximum(self.points.max(axis=0) - self.lo, 1e-9)
+        cells_wanted = max(1.0, h / self._per_cell)
+        # a flat set (all z equal, or collinear points) gets one cell across its thin axes
+        side = max(float(np.prod(extent) / cells_wanted) ** (1.0 / n), float(extent.max()) / 4096)
+        self.cell_m = side
+        self.dims = np.minimum(np.ceil(extent / side).astype(np.int64) + 1, 1 << 20)
+        cell = self._cell_of(self.points)
+        flat = np.ravel_multi_index(tuple(cell.T), tuple(self.dims))
+        order = np.argsort(flat, kind="stable")
+        self.order = order
+        self.sorted_points = self.points[order]
+        counts = np.bincount(flat, minlength=int(np.prod(self.dims)))
+        self.cell_start = np.concatenate([[0], np.cumsum(counts)])
+        self._grid_built = True
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def _cell_of(self, xyz: np.ndarray) -> np.ndarray:
+        raw = np.floor((xyz - self.lo) / self.cell_m)
+        return np.clip(raw, 0, self.dims - 1).astype(np.int64)
+
+    def query(
+        self,
+        simplices: np.ndarray,
+        frames: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        tol: float = geometry.INSIDE_TOL,
+    ) -> ZoneHits:
+        """Targets inside each closed simplex.
+
+        Args:
+            simplices: ``(Z, n+1, n)`` zone vertices, metres.
+            frames: :func:`geometry.simplex_frames` of ``simplices`` if already computed.
+            tol: barycentric tolerance of the inside test.
+
+        Returns:
+            The hits; degenerate zones get none.
+        """
+        simplices = np.asarray(simplices, dtype=float)
+        z, _, n = simplices.shape
+        origin, inverse, ok = frames if frames is not None else geometry.simplex_frames(simplices)
+        if z <= DENSE_ZONES:
+            mask, coords = self._dense(origin, inverse, ok, tol)
+            owner, h_idx = np.nonzero(mask)
+            tail = coords[:, owner, h_idx].T
+            return ZoneHits(owner, h_idx, np.column_stack([1.0 - tail.sum(1), tail]))
+        if not self._grid_built:
+            self._build_grid()
+        lo_s = simplices.min(axis=1)
+        hi_s = simplices.max(axis=1)
+        hi_grid = self.lo + self.dims * self.cell_m
+        live = ok & (hi_s >= self.lo).all(1) & (lo_s <= hi_grid).all(1)
+        zones = np.flatnonzero(live)
+        empty = ZoneHits(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n + 1)))
+        if len(zones) == 0:
+            return empty
+        c_lo = self._cell_of(lo_s[zones])
+        c_hi = self._cell_of(hi_s[zones])
+        ext = c_hi - c_lo + 1  # (Zl, n)
+        # one run of consecutive cells per combination of the leading axes
+        runs = np.prod(ext[:, :-1], axis=1)
+        run_zone = np.repeat(np.arange(len(zones)), runs)
+        first = np.repeat(np.cumsum(runs) - runs, runs)
+        r = np.arange(len(run_zone)) - first
+        lead = np.empty((len(run_zone), n - 1), dtype=np.int64)
+        for axis in range(n - 2, -1, -1):
+            size = ext[run_zone, axis]
+            lead[:, axis] = c_lo[run_zone, axis] + r % size
+            r //= size
+        strides = np.array([int(np.prod(self.dims[a + 1 :])) for a in range(n)], dtype=np.int64)
+        base = (lead * strides[:-1]).sum(1) if n > 1 else np.zeros(len(run_zone), np.int64)
+        cell_a = base + c_lo[run_zone, -1]
+        cell_b = base + c_hi[run_zone, -1] + 1
+        t_a = self.cell_start[cell_a]
+        t_b = self.cell_start[cell_b]
+        length = t_b - t_a
+        total = int(length.sum())
+        if total == 0:
+            return empty
+        owner_local = np.repeat(run_zone, length)
+        offset = np.repeat(t_a - (np.cumsum(length) - length), length)
+        sorted_idx = np.arange(total) + offset
+        owner = zones[owner_local]
+        coords = geometry.barycentric(self.sorted_points[sorted_idx], origin, inverse, owner)
+        keep = geometry.inside(coords, tol)
+        return ZoneHits(owner[keep], self.order[sorted_idx[keep]], coords[keep])
+
+    def _dense(self, origin: np.ndarray, inverse: np.ndarray, ok: np.ndarray, tol: float) -> tuple:
+        """Every target against every zone: ``mask`` ``(Z, H)`` and coordinates ``1..n``
+        ``(n, Z, H)``."""
+        n = self.dim
+        z = len(origin)
+        h = len(self.points)
+        coords = np.empty((n, z, h))
+        mask = np.broadcast_to(ok[:, None], (z, h)).copy()
+        total = np.zeros((z, h))
+        pts_t = np.ascontiguousarray(self.points.T)
+        for i in range(n):
+            # coordinate i + 1 of every target in every zone: one small GEMM
+            coord = coords[i]
+            np.matmul(inverse[:, i, :], pts_t, out=coord)
+            coord -= np.einsum("zj,zj->z", inverse[:, i, :], origin)[:, None]
+            mask &= coord >= -tol
+            total += coord
+        mask &= total <= 1.0 + tol
+        return mask, coords
+
+    def zone_mass(self, hits: ZoneHits, n_zones: int, normalization: str = "weighted") -> tuple:
+        """Mass centroids of the targets in each zone, from :meth:`query`'s hits.
+
+        Args:
+            hits: from :meth:`query`.
+            n_zones: ``Z``.
+            normalization: ``"weighted"`` divides ``sum T_h d_h`` by ``sum T_h``; ``"count"`` by
+                the number of targets (the paper's Eq. for ``p_i``).
+
+        Returns:
+            ``centroid`` ``(Z, n)`` (NaN where the zone holds no target), ``count`` ``(Z,)`` int
+            and ``mass`` ``(Z,)`` the sum of intensities.
+        """
+        n = self.dim
+        t = self.intensity[hits.index]
+        mass = np.bincount(hits.owner, weights=t, minlength=n_zones)
+        count = np.bincount(hits.owner, minlength=n_zones)
+        moment = np.empty((n_zones, n))
+        pts = self.points[hits.index]
+        for axis in range(n):
+            moment[:, axis] = np.bincount(hits.owner, weights=t * pts[:, axis], minlength=n_zones)
+        return _centroid(moment, mass, count, normalization)
+
+    def centroids(
+        self,
+        simplices: np.ndarray,
+        frames: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        normalization: str = "weighted",
+    ) -> tuple:
+        """Mass centroids of the targets in each zone (see :meth:`zone_mass`).
+
+        Small problems (zones x targets under ``DENSE_LIMIT``) test every target against every
+        zone with two matrix products; larger ones go through the grid (:meth:`query`).
+        """
+        simplices = np.asarray(simplices, dtype=float)
+        frames = frames if frames is not None else geometry.simplex_frames(simplices)
+        z = len(simplices)
+        if z * len(self.points) > DENSE_LIMIT:
+            return self.zone_mass(self.query(simplices, frames), z, normalization)
+        origin, inverse, ok = frames
+        mask, _ = self._dense(origin, inverse, ok, geometry.INSIDE_TOL)
+        weighted = mask * self.intensity[None, :]
+        mass = weighted.sum(axis=1)
+        count = np.count_nonzero(mask, axis=1)
+        moment = weighted @ self.points
+        return _centroid(moment, mass, count, normalization)
+
+
+#: Up to this many zones, :meth:`TargetIndex.query` tests every target against every zone.
+DENSE_ZONES = 16
+
+#: Above this many zone-target pairs, :meth:`TargetIndex.centroids` uses the grid.
+DENSE_LIMIT = 200_000
+
+
+def _centroid(moment: np.ndarray, mass: np.ndarray, count: np.ndarray, normalization: str) -> tuple:
+    denom = mass if normalization == "weighted" else count.astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = moment / denom[:, None]
+    centroid[count == 0] = np.nan
+    return centroid, count, mass
+
+
+def planar(points: np.ndarray, dim: int) -> np.ndarray:
+    """The coordinates the zone test uses: x, y for n = 2 (the horizontal plane), all for n = 3.
+
+    Args:
+        points: ``(..., 3)`` map-frame positions.
+    """
+    return np.asarray(points, dtype=float)[..., :dim]
+
+
+def index_targets(positions: np.ndarray, intensity: np.ndarray, dim: int) -> TargetIndex:
+    """A :class:`TargetIndex` over the zone-test coordinates of ``(H, 3)`` map positions."""
+    return TargetIndex(planar(positions, dim), intensity)

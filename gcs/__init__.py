@@ -1,0 +1,1 @@
+"""gcs: the operator's ground station: planning, dry runs, the fleet daemon, log review."""

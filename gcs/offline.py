@@ -1,0 +1,236 @@
+"""``gcs plan`` and ``gcs simulate``: plan a mission and dry-run it, with no network."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from covernet.planning import Plan, plan
+from covernet.simulate import Flight, simulate
+from covernet.targets import Targets
+from fleet.fleetfile import Fleet, load
+from gcs import plots, report
+from gcs.progress import Progress
+
+#: The agents of the paper's Fig. 6 and Fig. 7.
+PAPER_AGENTS = (13, 45, 51)
+PAPER_WEIGHTS_AGENT = 41
+
+
+def add_common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--fleet",
+        type=Path,
+        default=None,
+        help="fleet file (TOML); default: the built-in mission deploy/fleet.toml",
+    )
+    parser.add_argument(
+        "--targets",
+        type=Path,
+        default=None,
+        help="CSV file (x,y,z,intensity) that replaces the world's targets",
+    )
+    parser.add_argument("--json", type=Path, required=True, help="where to write the result (JSON)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress or summary on stderr")
+
+
+def make_plan(fleet: Fleet, targets: Targets) -> tuple[Plan, float]:
+    m = fleet.mission
+    started = time.perf_counter()
+    result = plan(fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution)
+    return result, time.perf_counter() - started
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    fleet = load(args.fleet)
+    targets = fleet.targets(args.targets)
+    result, elapsed = make_plan(fleet, targets)
+    doc = report.plan_document(fleet, result, targets, elapsed)
+    report.write_json(doc, args.json)
+    if not args.quiet:
+        p = doc["plan"]
+        print(
+            f"planned {fleet.network.n_agents} agents on {len(targets)} targets in {p['time_ms']:.1f} ms; "
+            f"smallest desired weight {p['min_desired_weight']:.4f}; "
+            f"{len(p['regenerated_zones'])} regenerated zone(s) -> {args.json}",
+            file=sys.stderr,
+        )
+        if doc["targets"]["outside_polytope"]:
+            print(
+                f"warning: {doc['targets']['outside_polytope']} target(s) lie outside the leading polytope and are never covered",
+                file=sys.stderr,
+            )
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    fleet = load(args.fleet)
+    targets = fleet.targets(args.targets)
+    result, plan_elapsed = make_plan(fleet, targets)
+    m = fleet.mission
+    progress = Progress("dry run", enabled=not args.quiet)
+    flight = simulate(
+        fleet.network,
+        targets,
+        m.leader_gains,
+        fleet.spawn_positions(),
+        duration_s=args.duration_s,
+        rate_hz=m.setpoint_rate_hz,
+        epsilon=m.epsilon,
+        sigma_m=m.regeneration_sigma_m,
+        resolution=m.regeneration_resolution,
+        progress=progress,
+        follower_gains=m.follower_gains,
+    )
+    doc = report.simulate_document(fleet, result, targets, plan_elapsed, flight, m.setpoint_rate_hz)
+    report.write_json(doc, args.json)
+    f = doc["flight"]
+    progress.done(f"{f['duration_s']:.1f} s of flight, {f['real_time_factor']:.0f}x real time")
+    if args.plot is not None:
+        written = write_plots(args.plot, fleet, result, targets, flight, args.plot_agents, args.weights_agent)
+        if not args.quiet:
+            print(f"figures: {', '.join(str(p) for p in written)}", file=sys.stderr)
+    if not args.quiet:
+        c5, c1 = f["converged_0p5_s"], f["converged_0p1_s"]
+        print(
+            f"converged to 0.5 m at {_fmt_s(c5)}, to 0.1 m at {_fmt_s(c1)}; final max error {f['final_max_error_m']:.3g} m; "
+            f"min separation {f['min_separation_m']:.2f} m (agents {f['min_separation']['agents'][0]} and "
+            f"{f['min_separation']['agents'][1]} at {f['min_separation']['t_s']:.2f} s); "
+            f"locational cost {f['locational_cost']:.3f} (Lloyd {f['lloyd_locational_cost']:.3f}) -> {args.json}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _fmt_s(value: float | None) -> str:
+    return "never" if value is None else f"{value:.2f} s"
+
+
+def write_plots(
+    out: Path,
+    fleet: Fleet,
+    result: Plan,
+    targets: Targets,
+    flight: Flight,
+    agents: list[int] | None = None,
+    weights_agent: int | None = None,
+) -> list[Path]:
+    """The dry run's figures: map, error envelope, positions and weights."""
+    net = fleet.network
+    dim = net.dim
+    boundary = fleet.mission.boundary[:, :2] if dim == 2 else net.leader_positions[:-1, :2]
+    zones = result.desired_zones()[..., :2]
+    last = net.follower_ids[net.layer[net.first_follower :] == net.n_layers]
+    chosen = agents or [a for a in PAPER_AGENTS if a <= net.n_agents] or [int(a) for a in last[:3]]
+    w_agent = weights_agent or (
+        PAPER_WEIGHTS_AGENT
+        if PAPER_WEIGHTS_AGENT <= net.n_agents and net.role(PAPER_WEIGHTS_AGENT) == "follower"
+        else int(last[0])
+    )
+    if net.role(w_agent) != "follower":
+        raise ValueError(f"--weights-agent {w_agent} is a leader; leaders have no weights")
+    row = w_agent - net.first_follower
+    err = np.linalg.norm(flight.positions - result.desired_positions[None], axis=-1)
+    written = [
+        plots.map_figure(
+            out / "map.png",
+            boundary,
+            targets.positions[:, :2],
+            targets.intensity,
+            zones,
+            result.desired_positions[:, :2],
+            net.n_boundary + 1,
+            flight.positions[..., :2],
+            title=f"{fleet.name}: {net.n_agents} agents on {targets.name}",
+        ),
+        plots.error_figure(out / "error.png", flight.t_s, err, net.layer[1:]),
+        plots.positions_figure(
+            out / "positions.png",
+            flight.t_s,
+            flight.positions,
+            result.desired_positions,
+            chosen,
+            flight.setpoints,
+        ),
+        plots.weights_figure(
+            out / "weights.png",
+            flight.t_s,
+            flight.weights[:, row],
+            result.desired_weights[row],
+            net.neighbours_of(w_agent),
+            w_agent,
+        ),
+    ]
+    return written
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="Algorithm 1: desired positions and weights (no network)",
+        description=(
+            "Plan a mission: every follower's desired position (the mass centroid of the targets in the simplex of its "
+            "in-neighbours' desired positions) and desired weights, written as JSON."
+        ),
+    )
+    add_common(p)
+    p.set_defaults(func=cmd_plan)
+    s = sub.add_parser(
+        "simulate",
+        help="dry-run the whole fleet in process (no network)",
+        description=(
+            "Plan the mission, then fly every agent on the exact discretization of the 4th-order closed loop from its spawn "
+            "position at mission altitude, every follower deciding from its in-neighbours' actual positions and the targets "
+            "in its zone. Writes the plan and the flight's metrics as JSON."
+        ),
+    )
+    add_common(s)
+    s.add_argument("--duration-s", type=_positive, default=20.0, help="flight time in seconds (default 20)")
+    s.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write PNG figures (map, error, positions, weights) here",
+    )
+    s.add_argument(
+        "--plot-agents",
+        type=_id_list,
+        default=None,
+        metavar="IDS",
+        help="agents for the positions figure (default 13,45,51)",
+    )
+    s.add_argument(
+        "--weights-agent",
+        type=int,
+        default=None,
+        metavar="ID",
+        help="follower for the weights figure (default 41)",
+    )
+    s.set_defaults(func=cmd_simulate)
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a positive number (got {text})")
+    if value > 3600:
+        raise argparse.ArgumentTypeError("at most 3600 s of flight")
+    return value
+
+
+def _id_list(text: str) -> list[int]:
+    try:
+        ids = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of agent ids: {text!r}") from None
+    if not ids or min(ids) < 1:
+        raise argparse.ArgumentTypeError(f"agent ids start at 1 (got {text!r})")
+    return ids

@@ -1,0 +1,228 @@
+"""The JSON documents of ``gcs plan`` and ``gcs simulate`` (and, in their shape, ``gcs up``).
+
+One module builds them so every command reports a plan and a flight the same way.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covernet import metrics
+from covernet.network import ROLE_FOLLOWER
+from covernet.planning import Plan
+from covernet.simulate import Flight
+from covernet.targets import Targets
+from covernet.zones import TargetIndex, planar
+from fleet.fleetfile import Fleet
+
+PLAN_FORMAT = "covernet.plan/1"
+SIMULATE_FORMAT = "covernet.simulate/1"
+
+#: A follower's weights count as converged once every one is within this of its desired value.
+WEIGHT_TOLERANCE = 0.01
+
+
+def _round(value: float | None, digits: int = 9) -> float | None:
+    if value is None or not np.isfinite(value):
+        return None
+    return round(float(value), digits)
+
+
+def _vec(values: np.ndarray) -> list[float]:
+    return [round(float(v), 9) for v in values]
+
+
+def mission_section(fleet: Fleet) -> dict[str, Any]:
+    """What the mission is: geometry, network size and law."""
+    m = fleet.mission
+    net = fleet.network
+    return {
+        "dimension": m.dim,
+        "n_agents": net.n_agents,
+        "n_boundary": net.n_boundary,
+        "n_followers": len(net.in_neighbours),
+        "layers": m.layers,
+        "boundary": [_vec(v) for v in m.boundary],
+        "core": _vec(m.core),
+        "altitude_m": m.altitude_m,
+        "epsilon": m.epsilon,
+        "centroid": m.centroid,
+        "setpoint_rate_hz": m.setpoint_rate_hz,
+        "gains": {
+            "leaders": _vec(m.leader_gains.as_array()),
+            "followers": _vec(m.follower_gains.as_array()),
+        },
+    }
+
+
+def targets_section(fleet: Fleet, targets: Targets, plan: Plan) -> dict[str, Any]:
+    """Where the targets came from and how many the network can see."""
+    zones = plan.desired_zones()[..., : fleet.mission.dim]
+    layer1 = fleet.network.layer_rows(1)
+    index = TargetIndex(planar(targets.positions, fleet.mission.dim), targets.intensity)
+    hits = index.query(zones[layer1])
+    covered = np.unique(hits.index)
+    return {
+        "source": targets.name,
+        "count": len(targets),
+        "outside_polytope": int(len(targets) - len(covered)),
+    }
+
+
+def agents_section(plan: Plan) -> list[dict[str, Any]]:
+    """One entry per agent: role, layer, in-neighbours (ascending), desired position and weights."""
+    net = plan.network
+    out = []
+    for agent in range(1, net.n_agents + 1):
+        role = net.role(agent)
+        entry: dict[str, Any] = {
+            "id": agent,
+            "role": role,
+            "layer": int(net.layer[agent]) if role == ROLE_FOLLOWER else 0,
+            "in_neighbours": sorted(net.neighbours_of(agent)),
+            "desired_position": _vec(plan.position(agent)),
+            "desired_weights": {},
+        }
+        if role == ROLE_FOLLOWER:
+            row = agent - net.first_follower
+            weights = plan.weights_of(agent)
+            entry["desired_weights"] = {str(j): round(weights[j], 12) for j in sorted(weights)}
+            entry["zone_target_count"] = int(plan.zone_counts[row])
+            entry["zone_state"] = str(plan.zone_state[row])
+        out.append(entry)
+    return out
+
+
+def plan_section(plan: Plan, targets: Targets, elapsed_s: float) -> dict[str, Any]:
+    net = plan.network
+    dim = net.dim
+    state = plan.zone_state
+    ids = net.follower_ids
+    return {
+        "normalization": plan.normalization,
+        "time_ms": round(elapsed_s * 1e3, 3),
+        "min_desired_weight": _round(plan.min_desired_weight),
+        "regenerated_zones": [int(i) for i in ids[state == "regenerated"]],
+        "degenerate_zones": [int(i) for i in ids[state == "degenerate"]],
+        "locational_cost": _round(
+            metrics.locational_cost(
+                plan.desired_positions[:, :dim], planar(targets.positions, dim), targets.intensity
+            )
+        ),
+    }
+
+
+def plan_document(fleet: Fleet, plan: Plan, targets: Targets, elapsed_s: float) -> dict[str, Any]:
+    """The whole ``gcs plan`` document."""
+    return {
+        "format": PLAN_FORMAT,
+        "fleet": fleet.name,
+        "fleet_file": str(fleet.path),
+        "mission": mission_section(fleet),
+        "targets": targets_section(fleet, targets, plan),
+        "plan": plan_section(plan, targets, elapsed_s),
+        "agents": agents_section(plan),
+    }
+
+
+def flight_section(plan: Plan, flight: Flight, targets: Targets, rate_hz: float) -> dict[str, Any]:
+    """The metrics of a dry run, against the plan.
+
+    ``lloyd_locational_cost`` is the centralized baseline: discrete Lloyd on the same targets,
+    started from the plan's desired positions and run to convergence.
+    """
+    net = plan.network
+    dim = net.dim
+    t = flight.t_s
+    err = metrics.max_error(flight.positions, plan.desired_positions)
+    sep = metrics.min_separation(t, flight.positions)
+    sep_h = metrics.min_separation(t, flight.positions, horizontal=True)
+    pts = planar(targets.positions, dim)
+    final = flight.positions[-1]
+    _, lloyd_cost, lloyd_iters = metrics.lloyd(pts, targets.intensity, plan.desired_positions[:, :dim])
+    dt = 1.0 / rate_hz
+    vel = np.diff(flight.positions, axis=0) / dt
+    acc = np.diff(flight.positions, n=2, axis=0) / dt**2
+    w_final = flight.weights[-1]
+    return {
+        "duration_s": _round(float(t[-1]), 6),
+        "rate_hz": rate_hz,
+        "converged_0p5_s": _round(metrics.settle_time(t, err, 0.5), 6),
+        "converged_0p1_s": _round(metrics.settle_time(t, err, 0.1), 6),
+        "final_max_error_m": _round(float(err[-1])),
+        "min_separation_m": _round(sep.distance_m),
+        "min_separation": {"t_s": _round(sep.t_s, 6), "agents": [sep.agent_a, sep.agent_b]},
+        "min_horizontal_separation_m": _round(sep_h.distance_m),
+        "locational_cost": _round(metrics.locational_cost(final[:, :dim], pts, targets.intensity)),
+        "plan_locational_cost": _round(
+            metrics.locational_cost(plan.desired_positions[:, :dim], pts, targets.intensity)
+        ),
+        "lloyd_locational_cost": _round(lloyd_cost),
+        "lloyd_iterations": lloyd_iters,
+        "max_speed_m_s": _round(float(np.linalg.norm(vel, axis=-1).max()) if len(vel) else 0.0, 6),
+        "max_accel_m_s2": _round(float(np.linalg.norm(acc, axis=-1).max()) if len(acc) else 0.0, 6),
+        "weights": {
+            "final_min": _round(float(w_final.min())),
+            "final_max_sum_error": _round(float(np.abs(w_final.sum(axis=1) - 1.0).max())),
+            "all_positive": bool((flight.weights > 0).all()),
+            "final_max_error_to_desired": _round(
+                float(metrics.weight_error(flight.weights[-1:], plan.desired_weights).max())
+            ),
+        },
+        "wall_s": _round(flight.wall_s, 6),
+        "real_time_factor": _round(float(t[-1]) / flight.wall_s if flight.wall_s > 0 else None, 3),
+    }
+
+
+def flight_agents(plan: Plan, flight: Flight, agents: list[dict[str, Any]]) -> None:
+    """Add each agent's flown result to its entry of :func:`agents_section`."""
+    net = plan.network
+    t = flight.t_s
+    err = np.linalg.norm(flight.positions - plan.desired_positions[None], axis=-1)  # (T, N)
+    werr = metrics.weight_error(flight.weights, plan.desired_weights)  # (T, N_F)
+    for entry in agents:
+        agent = entry["id"]
+        entry["final_position"] = _vec(flight.positions[-1, agent - 1])
+        entry["final_error_m"] = _round(float(err[-1, agent - 1]))
+        entry["converged_0p1_s"] = _round(metrics.settle_time(t, err[:, agent - 1], 0.1), 6)
+        if entry["role"] == ROLE_FOLLOWER:
+            row = agent - net.first_follower
+            nbrs = net.in_neighbours[row]
+            entry["final_weights"] = {
+                str(j): round(float(w), 12)
+                for j, w in sorted(zip(nbrs, flight.weights[-1, row], strict=True))
+            }
+            entry["final_weight_error"] = _round(float(werr[-1, row]))
+            entry["weights_converged_s"] = _round(metrics.settle_time(t, werr[:, row], WEIGHT_TOLERANCE), 6)
+
+
+def simulate_document(
+    fleet: Fleet, plan: Plan, targets: Targets, plan_elapsed_s: float, flight: Flight, rate_hz: float
+) -> dict[str, Any]:
+    """The whole ``gcs simulate`` document."""
+    doc = plan_document(fleet, plan, targets, plan_elapsed_s)
+    doc["format"] = SIMULATE_FORMAT
+    flight_agents(plan, flight, doc["agents"])
+    doc["flight"] = flight_section(plan, flight, targets, rate_hz)
+    return doc
+
+
+def write_json(doc: dict[str, Any], path: str | Path) -> None:
+    """Write a document atomically: a reader never sees half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            json.dump(doc, handle, indent=1, allow_nan=False)
+            handle.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,119 @@
+"""``gcs plan`` and ``gcs simulate`` as a user runs them: real processes, real files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from covernet.targets import builtin, write_csv
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def gcs(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "gcs", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO
+    )
+
+
+def test_help_lists_the_commands() -> None:
+    out = gcs("--help")
+    assert out.returncode == 0
+    assert "plan" in out.stdout and "simulate" in out.stdout
+    sim = gcs("simulate", "--help")
+    assert sim.returncode == 0 and "--duration-s" in sim.stdout and "--plot" in sim.stdout
+
+
+def test_plan_writes_the_issue_shape(tmp_path: Path) -> None:
+    out = tmp_path / "plan.json"
+    proc = gcs("plan", "--fleet", "deploy/fleet.toml", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    agents = {a["id"]: a for a in doc["agents"]}
+    assert len(agents) == 57
+    a41 = agents[41]
+    assert a41["role"] == "follower" and a41["layer"] == 3 and a41["in_neighbours"] == [5, 32, 34]
+    assert set(a41["desired_weights"]) == {"5", "32", "34"}
+    assert sum(a41["desired_weights"].values()) == pytest.approx(1.0)
+    assert len(a41["desired_position"]) == 3 and a41["desired_position"][2] == pytest.approx(10.0)
+    assert agents[1]["role"] == "boundary" and agents[5]["role"] == "core"
+    assert agents[3]["desired_position"] == [50.0, 50.0, 10.0]
+    assert "flight" not in doc
+
+
+def test_simulate_converges_and_plots(tmp_path: Path) -> None:
+    out = tmp_path / "sim.json"
+    plots = tmp_path / "plots"
+    proc = gcs("simulate", "--json", str(out), "--plot", str(plots), "--duration-s", "20")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    flight = doc["flight"]
+    assert flight["converged_0p1_s"] is not None and flight["converged_0p1_s"] <= 12.0
+    assert flight["converged_0p5_s"] <= flight["converged_0p1_s"]
+    assert flight["final_max_error_m"] < 0.1
+    assert flight["weights"]["all_positive"]
+    assert flight["weights"]["final_max_sum_error"] < 1e-9
+    assert flight["lloyd_locational_cost"] <= flight["plan_locational_cost"] + 1e-9
+    for name in ("map.png", "error.png", "positions.png", "weights.png"):
+        data = (plots / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    for agent in doc["agents"]:
+        assert np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"])) < 0.1
+
+
+def test_targets_override_replaces_the_world(tmp_path: Path) -> None:
+    csv = tmp_path / "t.csv"
+    write_csv(builtin("triangle", count=300, seed=9, scale_m=50.0), csv)
+    default = tmp_path / "a.json"
+    replaced = tmp_path / "b.json"
+    assert gcs("plan", "--json", str(default)).returncode == 0
+    proc = gcs("plan", "--targets", str(csv), "--json", str(replaced))
+    assert proc.returncode == 0, proc.stderr
+    a = json.loads(default.read_text())
+    b = json.loads(replaced.read_text())
+    assert b["targets"]["count"] == 300 and b["targets"]["source"] == str(csv)
+    assert a["agents"][40]["desired_position"] != b["agents"][40]["desired_position"]
+
+
+@pytest.mark.parametrize(
+    ("content", "expect"),
+    [
+        ("x,y,z,intensity\n1,2,0,0.5\n1,2,0\n", "line 3: expected 4 fields"),
+        ("x,y,intensity\n1,2,0.5\n", "line 1: the header must be x,y,z,intensity"),
+        ("x,y,z,intensity\n1,2,0,nan\n", "line 2: values must be finite"),
+        ("x,y,z,intensity\n1,2,0,0\n", "line 2: intensity 0 is outside (0, 1]"),
+    ],
+)
+def test_bad_target_file_is_one_line_exit_2(tmp_path: Path, content: str, expect: str) -> None:
+    csv = tmp_path / "bad.csv"
+    csv.write_text(content)
+    out = tmp_path / "x.json"
+    proc = gcs("plan", "--targets", str(csv), "--json", str(out))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_bad_fleet_file_is_one_line_exit_2(tmp_path: Path) -> None:
+    fleet = tmp_path / "f.toml"
+    fleet.write_text(
+        '[fleet]\nname = "x"\n[mission]\nboundary = [[0,0],[10,0],[10,10],[0,10]]\ncore = [5,5]\nlayers = 0\n'
+    )
+    proc = gcs("simulate", "--fleet", str(fleet), "--json", str(tmp_path / "x.json"))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "mission.layers" in proc.stderr
+
+
+@pytest.mark.parametrize("program", ["sitl", "agent_bridge"])
+def test_other_entry_points_answer_help(program: str) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", f"{program}.cli", "--help"], capture_output=True, text=True, cwd=REPO
+    )
+    assert proc.returncode == 0 and "usage" in proc.stdout
