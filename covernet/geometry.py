@@ -41,6 +41,7 @@ def simplex_frames(simplices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
         det = a * d - b * c
         inv_det = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
         inverse = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], 1) * inv_det[:, None, None]
+        inverse[~ok] = 0.0
         return origin, inverse, ok
     frame = np.swapaxes(edges, 1, 2)  # columns are edges
     inverse = np.zeros_like(frame)
@@ -74,8 +75,9 @@ def degenerate(simplices: np.ndarray, edges: np.ndarray | None = None) -> np.nda
             d = simplices[:, i, :] - simplices[:, j, :]
             longest2 = np.maximum(longest2, np.einsum("zn,zn->z", d, d))
     longest = np.sqrt(longest2)
+    finite = np.isfinite(simplices).all(axis=(1, 2))
     with np.errstate(invalid="ignore"):
-        bad = ~(det >= DEGENERATE_RATIO * longest**n) | ~(longest >= 1e-6)
+        bad = ~(det >= DEGENERATE_RATIO * longest**n) | ~(longest >= 1e-6) | ~finite
     return bad
 
 

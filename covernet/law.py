@@ -43,7 +43,7 @@ class Decision:
         zone_count: observed targets inside the zone (0 when regenerated or degenerate).
         state: one of the ``STATE_*`` codes.
         centroid: ``(n,)`` the centroid the weights were fitted to (NaN if none).
-        solver_ok: False when OSQP did not converge and the closed form stood in.
+        solver_ok: False when OSQP failed or disagreed with the closed form, which then stood in.
     """
 
     weights: np.ndarray
@@ -71,7 +71,7 @@ class FollowerLaw:
         self.solver = solver
         self._qp = WeightQP(dim, epsilon) if solver == "osqp" else None
         self.weights = np.full(dim + 1, 1.0 / (dim + 1))
-        self.disagreements = 0
+        self.setpoint = np.zeros(3)
 
     def decide(
         self,
@@ -79,6 +79,7 @@ class FollowerLaw:
         points: np.ndarray,
         intensity: np.ndarray,
         regenerator: Regenerator | None = None,
+        own_position: np.ndarray | None = None,
     ) -> Decision:
         """Decide the setpoint.
 
@@ -90,12 +91,21 @@ class FollowerLaw:
             intensity: ``(K,)``.
             regenerator: regenerates the zone's targets when none is inside; without one an
                 empty zone keeps the last weights.
+            own_position: ``(3,)`` the follower's position, held when a neighbour's position is
+                not finite (without it the last setpoint is held).
         """
         neighbours = np.asarray(neighbours, dtype=float)
         zone = neighbours[:, : self.dim]
         nan = np.full(self.dim, np.nan)
-        if not np.isfinite(neighbours).all() or geometry.degenerate(zone[None])[0]:
-            return Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_DEGENERATE, nan)
+        if not np.isfinite(neighbours).all():
+            # garbage from a neighbour: hold where the follower is, else its last setpoint
+            own = None if own_position is None else np.asarray(own_position, dtype=float)
+            hold = own if own is not None and np.isfinite(own).all() else self.setpoint
+            return Decision(self.weights.copy(), hold.copy(), 0, STATE_DEGENERATE, nan)
+        if geometry.degenerate(zone[None])[0]:
+            return self._remember(
+                Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_DEGENERATE, nan)
+            )
         coords = geometry.barycentric_in(points, zone) if len(points) else np.zeros((0, self.dim + 1))
         inside = geometry.inside(coords)
         count = int(inside.sum())
@@ -107,19 +117,25 @@ class FollowerLaw:
             centroid = regenerator.centroids(zone[None])[0]
             state = STATE_REGENERATED
         else:
-            return Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_EMPTY, nan)
+            return self._remember(
+                Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_EMPTY, nan)
+            )
         solver_ok = True
-        closed = closed_form_weights(zone[None], centroid[None], self.epsilon)[0]
         if self._qp is not None:
             w, solver_ok = self._qp.solve(zone, centroid)
-            if np.abs(w - closed).max() > 1e-6:
-                # the QP and its closed form disagree: trust the exact one, and count it
-                self.disagreements += 1
-                w = closed
         else:
-            w = closed
+            w = closed_form_weights(zone[None], centroid[None], self.epsilon)[0]
         self.weights = w
-        return Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok)
+        return self._remember(Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok))
+
+    def _remember(self, decision: Decision) -> Decision:
+        self.setpoint = decision.setpoint.copy()
+        return decision
+
+    @property
+    def disagreements(self) -> int:
+        """Decisions where OSQP's answer was replaced by the closed form."""
+        return self._qp.replaced if self._qp is not None else 0
 
 
 class FleetLaw:
@@ -141,6 +157,7 @@ class FleetLaw:
         self.epsilon = float(epsilon)
         k = network.dim + 1
         self.weights = np.full((len(network.in_neighbours), k), 1.0 / k)
+        self._last = np.zeros((len(network.in_neighbours), 3))
 
     def decide(self, positions: np.ndarray, leader_setpoints: np.ndarray) -> tuple:
         """Decide every follower's setpoint from the fleet's actual positions.
@@ -171,5 +188,13 @@ class FleetLaw:
             self.weights[ok] = closed_form_weights(zones[ok], centroid[ok], self.epsilon, sub)
         setpoints = np.empty_like(positions)
         setpoints[: net.n_boundary + 1] = leader_setpoints
-        setpoints[net.n_boundary + 1 :] = np.einsum("fk,fkc->fc", self.weights, nbr)
+        follow = np.einsum("fk,fkc->fc", self.weights, nbr)
+        blind = ~np.isfinite(nbr).all(axis=(1, 2))
+        if blind.any():
+            # a neighbour reports garbage: hold where the follower is (or its last setpoint)
+            own = positions[net.n_boundary + 1 :]
+            hold = np.where(np.isfinite(own), own, self._last)
+            follow[blind] = hold[blind]
+        self._last = np.where(np.isfinite(follow), follow, self._last)
+        setpoints[net.n_boundary + 1 :] = follow
         return setpoints, self.weights.copy(), count, state

@@ -62,7 +62,9 @@ def min_separation(t_s: np.ndarray, positions: np.ndarray, horizontal: bool = Fa
         dist, idx = cKDTree(pts).query(pts, k=2)
         j = int(np.argmin(dist[:, 1]))
         if dist[j, 1] < best.distance_m:
-            a, b = sorted((j + 1, int(idx[j, 1]) + 1))
+            # coincident agents tie at 0: the "second nearest" may be the point itself
+            other = int(idx[j, 1]) if int(idx[j, 1]) != j else int(idx[j, 0])
+            a, b = sorted((j + 1, other + 1))
             best = Separation(float(dist[j, 1]), float(t_s[k]), a, b)
     return best
 

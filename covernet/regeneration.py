@@ -81,7 +81,8 @@ class Regenerator:
         logw = self.log_intensity[idx] - dist**2 / (2.0 * self.sigma_m**2)
         top = logw.max(axis=1, keepdims=True)
         log_density = (top[:, 0] + np.log(np.exp(logw - top).sum(axis=1))).reshape(z, -1)
-        inten = np.exp(log_density - log_density.max(axis=1, keepdims=True))
+        # far lattice points underflow; keep them representable (and positive) targets
+        inten = np.maximum(np.exp(log_density - log_density.max(axis=1, keepdims=True)), np.finfo(float).tiny)
         return grid, inten
 
     def samples(self, simplex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,11 @@ import scipy.sparse as sp
 
 from covernet import geometry
 
-#: OSQP settings: tight enough to agree with the closed form to ~1e-9 in weight.
+#: Largest difference in any weight between OSQP's answer and the closed form that is accepted.
+AGREEMENT = 1e-6
+
+#: OSQP settings: tight enough to agree with the closed form to ~1e-9 in weight in zones that
+#: are not slivers.
 OSQP_SETTINGS = dict(
     eps_abs=1e-10, eps_rel=1e-10, polishing=True, verbose=False, max_iter=4000, warm_starting=True
 )
@@ -144,25 +148,37 @@ class WeightQP:
         cols = [(i, j) for j in range(k) for i in range(j + 1)]
         self._px_rows = np.array([c[0] for c in cols])
         self._px_cols = np.array([c[1] for c in cols])
-        self.failures = 0
+        self.replaced = 0
 
     def solve(self, vertices: np.ndarray, centroid: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Weights for one decision.
+        """Weights for one decision, cross-checked against the closed form.
+
+        OSQP's tolerances are relative to the problem's scale, so in a sliver zone (aspect
+        ratio below ~1e-3) it can report success some 1e-5 away from the optimum; the exact
+        closed form then stands in.
 
         Args:
             vertices: ``(n+1, n)`` in-neighbour positions (zone-test coordinates), non-degenerate.
             centroid: ``(n,)`` observed centroid.
 
         Returns:
-            ``(n+1,)`` weights and whether OSQP reported it solved (if not, the weights are the
-            closed form's and ``failures`` is incremented).
+            ``(n+1,)`` weights, and True when they are OSQP's (solved, and within
+            ``AGREEMENT`` of the closed form); False when the closed form replaced them (counted
+            in ``replaced``).
         """
-        a, b = normalize(np.asarray(vertices, float), np.asarray(centroid, float))
+        vertices = np.asarray(vertices, float)
+        centroid = np.asarray(centroid, float)
+        a, b = normalize(vertices, centroid)
         gram = 2.0 * a @ a.T
         self._solver.update(Px=gram[self._px_rows, self._px_cols], q=-2.0 * a @ b)
-        res = self._solver.solve()
-        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.isfinite(res.x).all():
-            self.failures += 1
-            return closed_form_weights(vertices[None], centroid[None], self.epsilon)[0], False
-        w = np.maximum(np.asarray(res.x, dtype=float), self.epsilon)
-        return w / w.sum(), True
+        res = self._solver.solve(raise_error=False)
+        exact = closed_form_weights(vertices[None], centroid[None], self.epsilon)[0]
+        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.isfinite(res.x).all()
+        if ok:
+            w = np.maximum(np.asarray(res.x, dtype=float), self.epsilon)
+            w /= w.sum()
+            ok = bool(np.abs(w - exact).max() <= AGREEMENT)
+        if not ok:
+            self.replaced += 1
+            return exact, False
+        return w, True

@@ -48,13 +48,18 @@ class TargetIndex:
 
     def _build_grid(self) -> None:
         """The CSR grid, built on the first query that needs it."""
-        h, n = self.points.shape
-        extent = np.maximum(self.points.max(axis=0) - self.lo, 1e-9)
+        h = len(self.points)
+        span = self.points.max(axis=0) - self.lo
+        # axes along which the targets are flat (all z equal: targets on the ground) get one cell
+        thick = span > 1e-9 * max(float(span.max()), 1.0)
         cells_wanted = max(1.0, h / self._per_cell)
-        # a flat set (all z equal, or collinear points) gets one cell across its thin axes
-        side = max(float(np.prod(extent) / cells_wanted) ** (1.0 / n), float(extent.max()) / 4096)
+        if thick.any():
+            side = float(np.prod(span[thick]) / cells_wanted) ** (1.0 / int(thick.sum()))
+            side = max(side, float(span.max()) / 4096, 1e-9)
+        else:
+            side = 1.0
         self.cell_m = side
-        self.dims = np.minimum(np.ceil(extent / side).astype(np.int64) + 1, 1 << 20)
+        self.dims = np.where(thick, np.ceil(span / side).astype(np.int64) + 1, 1)
         cell = self._cell_of(self.points)
         flat = np.ravel_multi_index(tuple(cell.T), tuple(self.dims))
         order = np.argsort(flat, kind="stable")
