@@ -113,6 +113,30 @@ def barycentric(
     return np.concatenate([head, tail], axis=1)
 
 
+def frame_of(simplex: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The affine frame of one simplex, cheaply (the batched :func:`simplex_frames` costs tens of
+    microseconds of numpy overhead for a single zone).
+
+    Args:
+        simplex: ``(n+1, n)`` vertices.
+
+    Returns:
+        ``(origin (n,), inverse (n, n))``, or None when the simplex is degenerate by the rule of
+        :func:`degenerate`.
+    """
+    simplex = np.asarray(simplex, dtype=float)
+    if not np.isfinite(simplex).all():
+        return None
+    n = simplex.shape[1]
+    edges = simplex[1:] - simplex[0]
+    det = abs(float(np.linalg.det(edges)))
+    diff = simplex[:, None, :] - simplex[None, :, :]
+    longest = math.sqrt(float((diff * diff).sum(-1).max()))
+    if not (longest >= 1e-6 and det >= DEGENERATE_RATIO * longest**n):
+        return None
+    return simplex[0], np.linalg.inv(edges.T)
+
+
 def barycentric_in(points: np.ndarray, simplex: np.ndarray) -> np.ndarray:
     """Barycentric coordinates of ``(P, n)`` points in one ``(n+1, n)`` simplex: ``(P, n+1)``."""
     origin, inverse, ok = simplex_frames(np.asarray(simplex, dtype=float)[None])

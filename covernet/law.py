@@ -18,7 +18,7 @@ import numpy as np
 from covernet import geometry
 from covernet.network import Network
 from covernet.regeneration import Regenerator
-from covernet.weights import WeightQP, closed_form_weights
+from covernet.weights import WeightQP, closed_form_single, closed_form_weights
 from covernet.zones import TargetIndex
 
 STATE_OK = 0
@@ -102,16 +102,20 @@ class FollowerLaw:
             own = None if own_position is None else np.asarray(own_position, dtype=float)
             hold = own if own is not None and np.isfinite(own).all() else self.setpoint
             return Decision(self.weights.copy(), hold.copy(), 0, STATE_DEGENERATE, nan)
-        if geometry.degenerate(zone[None])[0]:
+        frame = geometry.frame_of(zone)
+        if frame is None:
             return self._remember(
                 Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_DEGENERATE, nan)
             )
-        coords = geometry.barycentric_in(points, zone) if len(points) else np.zeros((0, self.dim + 1))
-        inside = geometry.inside(coords)
-        count = int(inside.sum())
+        origin, inverse = frame
+        pts = np.asarray(points, dtype=float).reshape(-1, self.dim)
+        tail = (pts - origin) @ inverse.T
+        tol = geometry.INSIDE_TOL
+        inside = (tail >= -tol).all(axis=1) & (tail.sum(axis=1) <= 1.0 + tol)
+        count = int(np.count_nonzero(inside))
         if count:
             t = np.asarray(intensity, dtype=float)[inside]
-            centroid = t @ np.asarray(points, dtype=float)[inside] / t.sum()
+            centroid = t @ pts[inside] / t.sum()
             state = STATE_OK
         elif regenerator is not None:
             centroid = regenerator.centroids(zone[None])[0]
@@ -122,9 +126,9 @@ class FollowerLaw:
             )
         solver_ok = True
         if self._qp is not None:
-            w, solver_ok = self._qp.solve(zone, centroid)
+            w, solver_ok = self._qp.solve(zone, centroid, frame)
         else:
-            w = closed_form_weights(zone[None], centroid[None], self.epsilon)[0]
+            w = closed_form_single(zone, centroid, self.epsilon, frame)
         self.weights = w
         return self._remember(Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok))
 

@@ -8,6 +8,7 @@ children, child ``k`` being the simplex with vertex ``k`` replaced by the follow
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,16 +93,16 @@ class Network:
         """Follower rows (0-based into ``in_neighbours``) of one layer, in id order."""
         return np.flatnonzero(self.layer[self.first_follower :] == layer)
 
+    @functools.cached_property
     def children(self) -> np.ndarray:
         """``(N_F, n+1)`` follower row of each follower's child ``k`` (its simplex with vertex
         ``k`` replaced by the follower), -1 in the last layer."""
         out = np.full((len(self.in_neighbours), self.dim + 1), -1, dtype=np.int64)
         first = self.first_follower
-        for row in range(len(self.in_neighbours)):
-            parent = int(self.parent[first + row])
-            if parent:
-                slot = int(np.flatnonzero(self.in_neighbours[row] == parent)[0])
-                out[parent - first, slot] = row
+        parent = self.parent[first:]
+        rows = np.flatnonzero(parent)
+        slot = np.argmax(self.in_neighbours[rows] == parent[rows, None], axis=1)
+        out[parent[rows] - first, slot] = rows
         return out
 
     def out_neighbours(self) -> dict[int, list[int]]:

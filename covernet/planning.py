@@ -107,7 +107,7 @@ def plan(
     index = index if index is not None else TargetIndex(pts, inten)
     regen: Regenerator | None = None
     first = network.first_follower
-    children = network.children()
+    children = network.children
     n_f = len(network.in_neighbours)
     local_of = np.full(n_f, -1, dtype=np.int64)
     desired = np.zeros((network.n_agents, 3))

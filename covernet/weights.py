@@ -115,6 +115,21 @@ def closed_form_weights(
     return best
 
 
+def closed_form_single(
+    vertices: np.ndarray, centroid: np.ndarray, epsilon: float, frame: tuple[np.ndarray, np.ndarray]
+) -> np.ndarray:
+    """:func:`closed_form_weights` for one follower, with its zone's frame from
+    :func:`geometry.frame_of`: ``(n+1,)`` weights."""
+    origin, inverse = frame
+    tail = inverse @ (np.asarray(centroid, dtype=float) - origin)
+    w = np.concatenate([[1.0 - tail.sum()], tail])
+    if (w >= epsilon).all():
+        return w
+    return closed_form_weights(
+        np.asarray(vertices, dtype=float)[None], np.asarray(centroid, dtype=float)[None], epsilon
+    )[0]
+
+
 def _solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Batched solve that falls back to least squares for a singular system."""
     try:
@@ -150,7 +165,9 @@ class WeightQP:
         self._px_cols = np.array([c[1] for c in cols])
         self.replaced = 0
 
-    def solve(self, vertices: np.ndarray, centroid: np.ndarray) -> tuple[np.ndarray, bool]:
+    def solve(
+        self, vertices: np.ndarray, centroid: np.ndarray, frame: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, bool]:
         """Weights for one decision, cross-checked against the closed form.
 
         OSQP's tolerances are relative to the problem's scale, so in a sliver zone (aspect
@@ -160,6 +177,7 @@ class WeightQP:
         Args:
             vertices: ``(n+1, n)`` in-neighbour positions (zone-test coordinates), non-degenerate.
             centroid: ``(n,)`` observed centroid.
+            frame: the zone's :func:`geometry.frame_of`, if already computed.
 
         Returns:
             ``(n+1,)`` weights, and True when they are OSQP's (solved, and within
@@ -172,7 +190,11 @@ class WeightQP:
         gram = 2.0 * a @ a.T
         self._solver.update(Px=gram[self._px_rows, self._px_cols], q=-2.0 * a @ b)
         res = self._solver.solve(raise_error=False)
-        exact = closed_form_weights(vertices[None], centroid[None], self.epsilon)[0]
+        frame = frame if frame is not None else geometry.frame_of(vertices)
+        if frame is None:
+            exact = closed_form_weights(vertices[None], centroid[None], self.epsilon)[0]
+        else:
+            exact = closed_form_single(vertices, centroid, self.epsilon, frame)
         ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.isfinite(res.x).all()
         if ok:
             w = np.maximum(np.asarray(res.x, dtype=float), self.epsilon)

@@ -6,6 +6,7 @@ the whole-fleet dry run and the simulated sensor all use the same code.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,7 @@ class TargetIndex:
         order = np.argsort(flat, kind="stable")
         self.order = order
         self.sorted_points = self.points[order]
+        self.sorted_intensity = self.intensity[order]
         counts = np.bincount(flat, minlength=int(np.prod(self.dims)))
         self.cell_start = np.concatenate([[0], np.cumsum(counts)])
         self._grid_built = True
@@ -100,6 +102,19 @@ class TargetIndex:
             owner, h_idx = np.nonzero(mask)
             tail = coords[:, owner, h_idx].T
             return ZoneHits(owner, h_idx, np.column_stack([1.0 - tail.sum(1), tail]))
+        hits = []
+        for owner, idx in self._candidates(simplices, ok):
+            coords = geometry.barycentric(self.sorted_points[idx], origin, inverse, owner)
+            keep = geometry.inside(coords, tol)
+            hits.append((owner[keep], self.order[idx[keep]], coords[keep]))
+        if not hits:
+            return ZoneHits(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n + 1)))
+        return ZoneHits(*(np.concatenate([h[i] for h in hits]) for i in range(3)))
+
+    def _candidates(self, simplices: np.ndarray, ok: np.ndarray):
+        """Chunks ``(owner, sorted index)`` of the targets in the grid cells each zone covers
+        (a superset of its targets), at most about ``QUERY_CHUNK`` at a time."""
+        _z, _, n = simplices.shape
         if not self._grid_built:
             self._build_grid()
         lo_s = simplices.min(axis=1)
@@ -107,9 +122,8 @@ class TargetIndex:
         hi_grid = self.lo + self.dims * self.cell_m
         live = ok & (hi_s >= self.lo).all(1) & (lo_s <= hi_grid).all(1)
         zones = np.flatnonzero(live)
-        empty = ZoneHits(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n + 1)))
         if len(zones) == 0:
-            return empty
+            return
         c_lo = self._cell_of(lo_s[zones])
         c_hi = self._cell_of(hi_s[zones])
         ext = c_hi - c_lo + 1  # (Zl, n)
@@ -125,21 +139,63 @@ class TargetIndex:
             r //= size
         strides = np.array([int(np.prod(self.dims[a + 1 :])) for a in range(n)], dtype=np.int64)
         base = (lead * strides[:-1]).sum(1) if n > 1 else np.zeros(len(run_zone), np.int64)
-        cell_a = base + c_lo[run_zone, -1]
-        cell_b = base + c_hi[run_zone, -1] + 1
+        y_lo = c_lo[run_zone, -1]
+        y_hi = c_hi[run_zone, -1]
+        if n == 2:
+            # scan conversion: within its column, a triangle spans only part of its bounding box
+            y_lo, y_hi = self._column_span(simplices[zones[run_zone]], lead[:, 0], y_lo, y_hi)
+        cell_a = base + y_lo
+        cell_b = base + np.maximum(y_hi + 1, y_lo)
         t_a = self.cell_start[cell_a]
         t_b = self.cell_start[cell_b]
         length = t_b - t_a
         total = int(length.sum())
         if total == 0:
-            return empty
-        owner_local = np.repeat(run_zone, length)
-        offset = np.repeat(t_a - (np.cumsum(length) - length), length)
-        sorted_idx = np.arange(total) + offset
-        owner = zones[owner_local]
-        coords = geometry.barycentric(self.sorted_points[sorted_idx], origin, inverse, owner)
-        keep = geometry.inside(coords, tol)
-        return ZoneHits(owner[keep], self.order[sorted_idx[keep]], coords[keep])
+            return
+        ends = np.cumsum(length)
+        cuts = np.searchsorted(ends, np.arange(QUERY_CHUNK, total, QUERY_CHUNK), side="left")
+        bounds = np.unique(np.concatenate([[0], np.minimum(cuts + 1, len(length)), [len(length)]]))
+        for a, b in itertools.pairwise(bounds):
+            seg_len = length[a:b]
+            seg_total = int(seg_len.sum())
+            if seg_total == 0:
+                continue
+            owner = zones[np.repeat(run_zone[a:b], seg_len)]
+            offset = np.repeat(t_a[a:b] - (np.cumsum(seg_len) - seg_len), seg_len)
+            yield owner, np.arange(seg_total) + offset
+
+    def _column_span(
+        self, tri: np.ndarray, column: np.ndarray, y_lo: np.ndarray, y_hi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The y cells a triangle ``(R, 3, 2)`` covers within grid column ``column`` ``(R,)``,
+        clipped to its bounding box's ``[y_lo, y_hi]``."""
+        x0 = self.lo[0] + column * self.cell_m
+        x1 = x0 + self.cell_m
+        pad = 1e-9 * self.cell_m
+        x0, x1 = x0 - pad, x1 + pad
+        cand_lo = np.full(len(tri), np.inf)
+        cand_hi = np.full(len(tri), -np.inf)
+        xs, ys = tri[:, :, 0], tri[:, :, 1]
+        for j in range(3):
+            hit = (xs[:, j] >= x0) & (xs[:, j] <= x1)
+            cand_lo = np.where(hit, np.minimum(cand_lo, ys[:, j]), cand_lo)
+            cand_hi = np.where(hit, np.maximum(cand_hi, ys[:, j]), cand_hi)
+            k = (j + 1) % 3
+            xa, xb, ya, yb = xs[:, j], xs[:, k], ys[:, j], ys[:, k]
+            dx = xb - xa
+            for xc in (x0, x1):
+                crosses = ((xa - xc) * (xb - xc) <= 0) & (dx != 0)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    y = ya + (xc - xa) * (yb - ya) / np.where(dx != 0, dx, 1.0)
+                cand_lo = np.where(crosses, np.minimum(cand_lo, y), cand_lo)
+                cand_hi = np.where(crosses, np.maximum(cand_hi, y), cand_hi)
+        found = np.isfinite(cand_lo)
+        pad_y = 1e-9 * self.cell_m
+        lo_cell = np.floor((cand_lo - pad_y - self.lo[1]) / self.cell_m)
+        hi_cell = np.floor((cand_hi + pad_y - self.lo[1]) / self.cell_m)
+        new_lo = np.where(found, np.maximum(lo_cell, y_lo), y_hi + 1).astype(np.int64)
+        new_hi = np.where(found, np.minimum(hi_cell, y_hi), y_hi).astype(np.int64)
+        return np.minimum(new_lo, new_hi + 1), new_hi
 
     def _dense(self, origin: np.ndarray, inverse: np.ndarray, ok: np.ndarray, tol: float) -> tuple:
         """Every target against every zone: ``mask`` ``(Z, H)`` and coordinates ``1..n``
@@ -160,6 +216,39 @@ class TargetIndex:
             total += coord
         mask &= total <= 1.0 + tol
         return mask, coords
+
+    def _sparse_sums(
+        self,
+        simplices: np.ndarray,
+        origin: np.ndarray,
+        inverse: np.ndarray,
+        ok: np.ndarray,
+        normalization: str,
+    ) -> tuple:
+        """Zone sums through the grid, a chunk at a time, never holding every hit."""
+        z, _, n = simplices.shape
+        mass = np.zeros(z)
+        count = np.zeros(z, dtype=np.int64)
+        moment = np.zeros((z, n))
+        tol = geometry.INSIDE_TOL
+        for owner, idx in self._candidates(simplices, ok):
+            pts = self.sorted_points[idx]
+            keep = np.ones(len(idx), dtype=bool)
+            total = np.zeros(len(idx))
+            for i in range(n):
+                coord = inverse[owner, i, 0] * (pts[:, 0] - origin[owner, 0])
+                for j in range(1, n):
+                    coord += inverse[owner, i, j] * (pts[:, j] - origin[owner, j])
+                keep &= coord >= -tol
+                total += coord
+            keep &= total <= 1.0 + tol
+            o = owner[keep]
+            t = self.sorted_intensity[idx[keep]]
+            mass += np.bincount(o, weights=t, minlength=z)
+            count += np.bincount(o, minlength=z)
+            for axis in range(n):
+                moment[:, axis] += np.bincount(o, weights=t * pts[keep, axis], minlength=z)
+        return _centroid(moment, mass, count, normalization)
 
     def zone_mass(self, hits: ZoneHits, n_zones: int, normalization: str = "weighted") -> tuple:
         """Mass centroids of the targets in each zone, from :meth:`query`'s hits.
@@ -198,9 +287,9 @@ class TargetIndex:
         simplices = np.asarray(simplices, dtype=float)
         frames = frames if frames is not None else geometry.simplex_frames(simplices)
         z = len(simplices)
-        if z * len(self.points) > DENSE_LIMIT:
-            return self.zone_mass(self.query(simplices, frames), z, normalization)
         origin, inverse, ok = frames
+        if z * len(self.points) > DENSE_LIMIT:
+            return self._sparse_sums(simplices, origin, inverse, ok, normalization)
         mask, _ = self._dense(origin, inverse, ok, geometry.INSIDE_TOL)
         weighted = mask * self.intensity[None, :]
         mass = weighted.sum(axis=1)
@@ -208,6 +297,9 @@ class TargetIndex:
         moment = weighted @ self.points
         return _centroid(moment, mass, count, normalization)
 
+
+#: Candidates one pass of :meth:`TargetIndex.query` tests at a time (bounds its memory).
+QUERY_CHUNK = 2_000_000
 
 #: Up to this many zones, :meth:`TargetIndex.query` tests every target against every zone.
 DENSE_ZONES = 16

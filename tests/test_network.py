@@ -163,7 +163,7 @@ def test_sector_parent_and_layer_consistency(name: str, net: Network) -> None:
 @pytest.mark.parametrize("name,net", NETWORKS, ids=[n for n, _ in NETWORKS])
 def test_children_consistent_with_parent(name: str, net: Network) -> None:
     first = net.first_follower
-    kids = net.children()
+    kids = net.children
     assert kids.shape == (len(net.in_neighbours), net.dim + 1)
     last = net.layer[first:] == net.n_layers
     assert (kids[last] == -1).all()
