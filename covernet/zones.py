@@ -195,6 +195,8 @@ class TargetIndex:
         hi_cell = np.floor((cand_hi + pad_y - self.lo[1]) / self.cell_m)
         new_lo = np.where(found, np.maximum(lo_cell, y_lo), y_hi + 1).astype(np.int64)
         new_hi = np.where(found, np.minimum(hi_cell, y_hi), y_hi).astype(np.int64)
+        # a span wholly outside the box becomes the empty run [y_lo, y_lo - 1]
+        new_hi = np.maximum(new_hi, y_lo - 1)
         return np.minimum(new_lo, new_hi + 1), new_hi
 
     def _dense(self, origin: np.ndarray, inverse: np.ndarray, ok: np.ndarray, tol: float) -> tuple:

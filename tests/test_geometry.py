@@ -233,3 +233,21 @@ def test_grid_of_a_flat_3d_target_set_stays_small() -> None:
     index._build_grid()
     # about H / per_cell cells are wanted; allow a generous factor
     assert int(np.prod(index.dims)) <= 100 * len(pts)
+
+
+def test_grid_query_with_targets_on_one_line() -> None:
+    # all targets at one y: the grid is flat along y; zones above, below and across the line
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(-10, 10, 400), np.full(400, 5.0)])
+    index = TargetIndex(pts, np.ones(400))
+    zones = rng.uniform(-12, 12, (40, 3, 2))
+    zones[:10, :, 1] += 20.0  # wholly above the line
+    hits = index.query(zones)
+    got = set(zip(hits.owner.tolist(), hits.index.tolist(), strict=True))
+    want = {
+        (z, h)
+        for z in range(len(zones))
+        if not geometry.degenerate(zones[z : z + 1])[0]
+        for h in np.flatnonzero(geometry.inside(geometry.barycentric_in(pts, zones[z]))).tolist()
+    }
+    assert got == want and len(want) > 0
