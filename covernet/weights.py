@@ -171,8 +171,9 @@ class WeightQP:
         """Weights for one decision, cross-checked against the closed form.
 
         OSQP's tolerances are relative to the problem's scale, so in a sliver zone (aspect
-        ratio below ~1e-3) it can report success some 1e-5 away from the optimum; the exact
-        closed form then stands in.
+        ratio below ~1e-3), or warm-started from a very different zone, it can report success
+        some 1e-5 away from the optimum. It then solves again from the closed form; if it still
+        disagrees the exact closed form stands in.
 
         Args:
             vertices: ``(n+1, n)`` in-neighbour positions (zone-test coordinates), non-degenerate.
@@ -189,18 +190,25 @@ class WeightQP:
         a, b = normalize(vertices, centroid)
         gram = 2.0 * a @ a.T
         self._solver.update(Px=gram[self._px_rows, self._px_cols], q=-2.0 * a @ b)
-        res = self._solver.solve(raise_error=False)
         frame = frame if frame is not None else geometry.frame_of(vertices)
         if frame is None:
             exact = closed_form_weights(vertices[None], centroid[None], self.epsilon)[0]
         else:
             exact = closed_form_single(vertices, centroid, self.epsilon, frame)
-        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.isfinite(res.x).all()
-        if ok:
-            w = np.maximum(np.asarray(res.x, dtype=float), self.epsilon)
-            w /= w.sum()
-            ok = bool(np.abs(w - exact).max() <= AGREEMENT)
-        if not ok:
+        w = self._osqp()
+        if w is None or np.abs(w - exact).max() > AGREEMENT:
+            # a warm start from a very different zone can stop inside OSQP's tolerance but off
+            # the optimum: solve again from the closed form, which OSQP then confirms or not
+            self._solver.warm_start(x=exact)
+            w = self._osqp()
+        if w is None or np.abs(w - exact).max() > AGREEMENT:
             self.replaced += 1
             return exact, False
         return w, True
+
+    def _osqp(self) -> np.ndarray | None:
+        res = self._solver.solve(raise_error=False)
+        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.isfinite(res.x).all():
+            return None
+        w = np.maximum(np.asarray(res.x, dtype=float), self.epsilon)
+        return w / w.sum()

@@ -1,0 +1,114 @@
+"""A sans-IO MAVLink 2 link on pymavlink's generated codec.
+
+No sockets here: :class:`MavLink` turns datagrams into messages (counting everything it
+drops) and messages into bytes, with its own sequence numbers and, when given a key, MAVLink 2
+signing. The generated dialect is imported directly, so nothing depends on ``mavutil``'s
+``MAVLINK20`` environment switch.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+#: MAVLink 2 signing timestamps count 10 microsecond units from 2015-01-01 00:00:00 UTC.
+SIGNING_EPOCH_UNIX_S = 1420070400
+
+
+def signing_timestamp(now_unix_s: float | None = None) -> int:
+    """The current MAVLink 2 signing timestamp."""
+    now = time.time() if now_unix_s is None else now_unix_s
+    return int((now - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+@dataclass
+class LinkStats:
+    """What a link received and what it dropped, by reason."""
+
+    datagrams: int = 0
+    messages: int = 0
+    bad_data: int = 0
+    bad_signature: int = 0
+    unknown_id: int = 0
+    truncated: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def rejected(self) -> int:
+        return self.bad_data + self.bad_signature + self.unknown_id + self.truncated
+
+
+class MavLink:
+    """One end of a MAVLink 2 link.
+
+    Args:
+        system_id, component_id: this end's ids (1..255; the ground station is 255).
+        signing_key: a 32-byte secret; with one, outgoing messages are signed and incoming
+            ones must carry a valid, fresh signature (replays are refused by their timestamp).
+        link_id: this end's signing link id.
+    """
+
+    def __init__(
+        self, system_id: int, component_id: int = 1, signing_key: bytes | None = None, link_id: int = 0
+    ) -> None:
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.stats = LinkStats()
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("a MAVLink 2 signing key has 32 bytes")
+            self.mav.signing.secret_key = bytes(signing_key)
+            self.mav.signing.link_id = link_id
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = signing_timestamp()
+            self.mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: False
+
+    @property
+    def system_id(self) -> int:
+        return self.mav.srcSystem
+
+    @property
+    def signed(self) -> bool:
+        return self.mav.signing.secret_key is not None
+
+    def feed(self, datagram: bytes) -> list:
+        """Parse one datagram.
+
+        Returns:
+            The valid messages of known types it held, in order. Garbage, bad CRCs, bad or
+            missing signatures (on a signed link), unknown message ids and a truncated tail are
+            dropped and counted in :attr:`stats`; a datagram never leaves state behind.
+        """
+        self.stats.datagrams += 1
+        out = []
+        try:
+            msgs = self.mav.parse_buffer(datagram) or []
+        except Exception:
+            msgs = []
+            self.stats.bad_data += 1
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                if "signature" in str(getattr(msg, "reason", "")):
+                    self.stats.bad_signature += 1
+                else:
+                    self.stats.bad_data += 1
+            elif kind.startswith("UNKNOWN_"):
+                self.stats.unknown_id += 1
+            else:
+                out.append(msg)
+                self.stats.messages += 1
+                self.stats.by_type[kind] = self.stats.by_type.get(kind, 0) + 1
+        if len(self.mav.buf) > self.mav.buf_index:
+            self.stats.truncated += 1
+        # UDP datagrams are self-contained: a partial packet must not swallow the next one
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        return out
+
+    def pack(self, msg) -> bytes:
+        """Encode a message (with this end's next sequence number, signed if the link is)."""
+        return msg.pack(self.mav)

@@ -1,0 +1,85 @@
+"""Zenoh sessions as every covernet process opens them: a client of the fleet's router,
+multicast scouting off, loopback by default.
+
+A client's first connection must succeed (zenoh raises otherwise), so :func:`open_client`
+retries until the router answers or the deadline passes; after that zenoh reconnects by itself
+when the router restarts.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from fleet.errors import FleetError
+
+log = logging.getLogger(__name__)
+
+
+class ZenohUnavailableError(FleetError):
+    """The router did not answer in time."""
+
+
+def client_config(router: str, config_path: Path | None = None) -> zenoh.Config:
+    """A client configuration: ``config_path`` (a JSON5 file) if given, else the router endpoint.
+
+    Multicast scouting is always switched off (the fleet never relies on it).
+    """
+    if config_path is not None:
+        conf = zenoh.Config.from_file(str(config_path))
+    else:
+        conf = zenoh.Config.from_json5(json.dumps({"mode": "client", "connect": {"endpoints": [router]}}))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def router_config(listen: list[str], config_path: Path | None = None) -> zenoh.Config:
+    """A router configuration listening on ``listen`` (loopback by default in the fleet file)."""
+    if config_path is not None:
+        conf = zenoh.Config.from_file(str(config_path))
+    else:
+        doc: dict[str, Any] = {"mode": "router", "listen": {"endpoints": listen}}
+        conf = zenoh.Config.from_json5(json.dumps(doc))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def open_client(
+    router: str,
+    config_path: Path | None = None,
+    timeout_s: float = 30.0,
+    should_stop: Callable[[], bool] | None = None,
+) -> zenoh.Session:
+    """Open a client session, waiting for the router.
+
+    Args:
+        router: the router's endpoint, e.g. ``tcp/127.0.0.1:7447``.
+        config_path: a full JSON5 config (TLS, access control) instead of the endpoint.
+        timeout_s: how long to keep trying.
+        should_stop: polled between attempts; True gives up at once (Ctrl-C).
+
+    Raises:
+        ZenohUnavailableError: no router answered within ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    delay = 0.1
+    warned = False
+    while True:
+        try:
+            return zenoh.open(client_config(router, config_path))
+        except zenoh.ZError as exc:
+            if time.monotonic() >= deadline or (should_stop is not None and should_stop()):
+                raise ZenohUnavailableError(
+                    f"no Zenoh router answered at {router} within {timeout_s:.0f} s ({exc})"
+                ) from None
+            if not warned:
+                log.info("waiting for the Zenoh router at %s", router)
+                warned = True
+            time.sleep(delay)
+            delay = min(delay * 2, 1.0)

@@ -1,0 +1,149 @@
+"""The sitl process: steps the fleet at a fixed rate, paced to the wall clock times a speed
+factor, serving MAVLink between steps and the world sensor on Zenoh."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+from fleet import keys
+from fleet.fleetfile import Fleet
+from fleet.zsession import open_client
+from sitl.server import VehicleServer
+from sitl.simulator import FleetSim
+from sitl.world import SensorService, World
+
+log = logging.getLogger(__name__)
+
+#: Seconds between status lines in the log.
+STATUS_PERIOD_S = 10.0
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """How to run: physics model and rate, speed factor, and whether to serve the world."""
+
+    physics: str = "quad14"
+    rate_hz: float = 100.0
+    speedup: float = 1.0
+    world: bool = True
+    targets_override: str | None = None
+    zenoh_timeout_s: float = 30.0
+
+
+class Sitl:
+    """The whole simulator, ready to :meth:`run`.
+
+    Args:
+        fleet: the fleet file.
+        options: how to run.
+        signing_keys: per-vehicle MAVLink 2 signing keys, if the fleet signs its links.
+    """
+
+    def __init__(self, fleet: Fleet, options: SitlOptions, signing_keys: list[bytes] | None = None) -> None:
+        self.fleet = fleet
+        self.options = options
+        self.stop_event = threading.Event()
+        self.sim = FleetSim(fleet, options.physics, options.rate_hz, options.speedup)
+        self.server = VehicleServer(self.sim, signing_keys)
+        self.session = None
+        self.sensor: SensorService | None = None
+        self.token = None
+        self.overruns = 0
+        self.steps = 0
+
+    def start_world(self) -> None:
+        """Connect to the fleet's router and serve the ``world/targets`` queryable."""
+        f = self.fleet
+        targets = f.targets(self.options.targets_override)
+        world = World(
+            targets, f.mission.dim, f.mission.regeneration_sigma_m, f.mission.regeneration_resolution
+        )
+        self.session = open_client(
+            f.zenoh.router, f.zenoh.config, self.options.zenoh_timeout_s, self.stop_event.is_set
+        )
+        self.sensor = SensorService(self.session, f.name, world)
+        self.token = self.session.liveliness().declare_token(keys.alive(f.name, "sitl"))
+        log.info("world sensor: %d targets (%s) behind %s", len(targets), targets.name, self.sensor.key)
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Step until stopped (or for ``duration_s`` of simulated time)."""
+        sim = self.sim
+        dt_wall = sim.dt_s / self.options.speedup
+        next_wall = time.monotonic()
+        last_status = next_wall
+        last_expiry = next_wall
+        v0, vn = self.fleet.vehicles[0], self.fleet.vehicles[-1]
+        log.info(
+            "sitl: %d vehicles (%s physics at %.0f Hz, %.3gx real time) on udp %s:%d..%d",
+            sim.n,
+            self.options.physics,
+            self.options.rate_hz,
+            self.options.speedup,
+            v0.host,
+            v0.port,
+            vn.port,
+        )
+        while not self.stop_event.is_set():
+            now = time.monotonic()
+            self.server.poll(next_wall - now if now < next_wall else 0.0)
+            sim.step()
+            self.server.telemetry()
+            self.steps += 1
+            next_wall += dt_wall
+            now = time.monotonic()
+            if now - next_wall > 0.25:
+                # too far behind to catch up: drop the backlog rather than run in a burst
+                self.overruns += 1
+                next_wall = now
+            if now - last_expiry > 1.0:
+                self.server.expire_clients()
+                last_expiry = now
+            if now - last_status > STATUS_PERIOD_S:
+                last_status = now
+                self._status()
+            if duration_s is not None and sim.time_s >= duration_s:
+                break
+
+    def _status(self) -> None:
+        sim = self.sim
+        armed = int(sim.autopilot.armed.sum())
+        clients = sum(len(c) for c in self.server.clients)
+        refused = sum(c.refused for c in self.server.counters)
+        dropped = sum(link.stats.rejected for link in self.server.links)
+        sensor = self.sensor.stats.answered if self.sensor else 0
+        log.info(
+            "t=%.1f s: %d armed, %d clients, %d refused, %d dropped, %d sensor answers, %d overruns",
+            sim.time_s,
+            armed,
+            clients,
+            refused,
+            dropped,
+            sensor,
+            self.overruns,
+        )
+
+    def close(self) -> None:
+        if self.sensor is not None:
+            self.sensor.close()
+        if self.token is not None:
+            try:
+                self.token.undeclare()
+            except Exception:
+                pass
+        if self.session is not None:
+            self.session.close()
+        self.server.close()
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT and SIGTERM stop the loop cleanly."""
+
+        def stop(signum, _frame) -> None:
+            log.info("sitl: %s, stopping", signal.Signals(signum).name)
+            self.stop_event.set()
+
+        signal.signal(signal.SIGINT, stop)
+        signal.signal(signal.SIGTERM, stop)
