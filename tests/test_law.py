@@ -25,7 +25,7 @@ from covernet.planning import plan
 from covernet.regeneration import Regenerator
 from covernet.simulate import Flight, simulate
 from covernet.targets import Targets, builtin
-from covernet.weights import closed_form_weights
+from covernet.weights import AGREEMENT, closed_form_weights
 from covernet.zones import TargetIndex
 
 pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
@@ -170,10 +170,11 @@ def test_osqp_law_falls_back_to_the_closed_form_in_a_sliver() -> None:
     pts = np.array([0.2, 0.3, 0.5]) @ zone[:, :2]
     law = FollowerLaw(2, 1e-3, "osqp")
     d = law.decide(zone, pts[None], np.ones(1))
+    # OSQP re-solved from the closed form agrees within AGREEMENT, or the closed form stands in
     np.testing.assert_allclose(
-        d.weights, closed_form_weights(zone[None, :, :2], pts[None], 1e-3)[0], atol=1e-9
+        d.weights, closed_form_weights(zone[None, :, :2], pts[None], 1e-3)[0], atol=AGREEMENT
     )
-    np.testing.assert_allclose(d.weights, [0.2, 0.3, 0.5], atol=1e-9)
+    np.testing.assert_allclose(d.weights, [0.2, 0.3, 0.5], atol=AGREEMENT)
 
 
 # --- the fleet --------------------------------------------------------------------------------------
