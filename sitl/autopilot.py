@@ -68,6 +68,19 @@ GROUND_M = 0.05
 MAX_TARGET_M = 10_000.0
 
 
+#: Guided target shaping: the square-root controller's gain (1/s) near the target, and the share
+#: of WPNAV_ACCEL its braking curve plans with (the rest absorbs the velocity slew's lag).
+SHAPE_GAIN = 2.0
+SHAPE_MARGIN = 0.7
+
+
+def _sqrt_controller(error: np.ndarray, gain: float, accel: np.ndarray) -> np.ndarray:
+    """ArduPilot's square-root controller: ``gain * error`` near the target, the braking curve
+    ``sqrt(2 accel (error - accel / (2 gain^2)))`` further out; ``error`` >= 0."""
+    knee = accel / gain**2
+    return np.where(error <= knee, gain * error, np.sqrt(np.maximum(2.0 * accel * (error - knee / 2.0), 0.0)))
+
+
 @dataclass(frozen=True)
 class Answer:
     """The outcome of one command: a MAV_RESULT and a STATUSTEXT line (empty: none)."""
@@ -94,6 +107,7 @@ class Autopilot:
         self.landed_state = np.full(n, ON_GROUND, dtype=np.int64)
         self.setpoint = np.zeros((n, 3))
         self.setpoint_vel = np.zeros((n, 3))
+        self.setpoint_acc = np.zeros((n, 3))
         self.yaw_setpoint = np.zeros(n)
         self.hold = np.zeros((n, 3))
         self.target_kind = np.zeros(n, dtype=np.int64)
@@ -163,17 +177,9 @@ class Autopilot:
             name = MODE_NAMES.get(int(self.mode[vehicle]), str(self.mode[vehicle]))
             return Answer(FAILED, f"Arm: Mode not armable ({name})", mavlink2.MAV_SEVERITY_CRITICAL)
         checks = self.params.value(vehicle, "ARMING_CHECK") != 0 and not force
-        if checks:
-            if pos[2] > GROUND_M:
-                return Answer(FAILED, "PreArm: vehicle is not on the ground", mavlink2.MAV_SEVERITY_CRITICAL)
-            if battery_v < self.params.value(vehicle, "BATT_LOW_VOLT"):
-                return Answer(
-                    FAILED,
-                    f"PreArm: Battery below minimum arming voltage ({battery_v:.1f} V)",
-                    mavlink2.MAV_SEVERITY_CRITICAL,
-                )
-            if self.fence_breached[vehicle]:
-                return Answer(FAILED, "PreArm: vehicle outside fence", mavlink2.MAV_SEVERITY_CRITICAL)
+        failure = self.prearm_failure(vehicle, pos, battery_v) if checks else ""
+        if failure:
+            return Answer(FAILED, f"PreArm: {failure}", mavlink2.MAV_SEVERITY_CRITICAL)
         self.armed[vehicle] = True
         self.landed_since[vehicle] = self.time_s
         self.hold[vehicle] = pos
@@ -182,6 +188,16 @@ class Autopilot:
         self.target_kind[vehicle] = TARGET_NONE
         self._say(vehicle, "Arming motors")
         return Answer(ACCEPTED)
+
+    def prearm_failure(self, vehicle: int, pos: np.ndarray, battery_v: float) -> str:
+        """Why the pre-arm checks fail now (empty when they pass), mode aside."""
+        if pos[2] > GROUND_M:
+            return "vehicle is not on the ground"
+        if battery_v < self.params.value(vehicle, "BATT_LOW_VOLT"):
+            return f"Battery below minimum arming voltage ({battery_v:.1f} V)"
+        if self.fence_breached[vehicle]:
+            return "vehicle outside fence"
+        return ""
 
     def disarm(self, vehicle: int, pos: np.ndarray, force: bool = False) -> Answer:
         """Disarm: on the ground, or anywhere with the force code."""
@@ -337,6 +353,7 @@ class Autopilot:
         self.time_s = time_s
         p = self.params
         armed = self.armed
+        self.setpoint_acc[:] = 0.0
         self._failsafes(pos)
         speed_xy = p["WPNAV_SPEED"] / 100.0
         speed_up = p["WPNAV_SPEED_UP"] / 100.0
@@ -364,10 +381,9 @@ class Autopilot:
         live = streaming & ~stale
         kind = self.target_kind
         by_pos = live & ((kind == TARGET_POSITION) | (kind == TARGET_POS_VEL))
-        self.setpoint[by_pos] = self.target_pos[by_pos]
-        self.setpoint_vel[by_pos] = np.where(
-            (kind[by_pos] == TARGET_POS_VEL)[:, None], self.target_vel[by_pos], 0.0
-        )
+        if by_pos.any():
+            feed = np.where((kind[by_pos] == TARGET_POS_VEL)[:, None], self.target_vel[by_pos], 0.0)
+            self._shape(by_pos, self.target_pos[by_pos], feed, dt_s)
         by_vel = live & (kind == TARGET_VELOCITY)
         if by_vel.any():
             self.target_pos[by_vel] += self.target_vel[by_vel] * dt_s
@@ -387,6 +403,48 @@ class Autopilot:
             armed & ((self.mode == LAND) | ((self.mode == RTL) & (self.rtl_phase == RTL_DESCEND))), pos, dt_s
         )
         self._landing_detector(pos, on_ground)
+
+    def _shape(self, rows: np.ndarray, target: np.ndarray, feed_vel: np.ndarray, dt_s: float) -> None:
+        """Move the setpoint of ``rows`` towards ``target`` as ArduCopter's position controller
+        shapes a guided target: a square-root controller limited to WPNAV_SPEED (horizontal),
+        WPNAV_SPEED_UP/DN (vertical) and WPNAV_ACCEL, so the tracking law is never asked for
+        more than the airframe can give. WPNAV_ACCEL = 0 hands the raw target to the law.
+        """
+        p = self.params
+        accel = p["WPNAV_ACCEL"][rows] / 100.0
+        raw = accel <= 0
+        sp = self.setpoint[rows]
+        vel = self.setpoint_vel[rows]
+        err = target - sp
+        a = np.where(raw, 1.0, accel)
+        v_xy = p["WPNAV_SPEED"][rows] / 100.0
+        v_up = p["WPNAV_SPEED_UP"][rows] / 100.0
+        v_dn = p["WPNAV_SPEED_DN"][rows] / 100.0
+        d_xy = np.hypot(err[:, 0], err[:, 1])
+        want_xy = np.minimum(v_xy, _sqrt_controller(d_xy, SHAPE_GAIN, SHAPE_MARGIN * a)) / np.where(
+            d_xy > 0, d_xy, 1.0
+        )
+        want = np.empty_like(err)
+        want[:, :2] = err[:, :2] * want_xy[:, None]
+        want_z = np.sign(err[:, 2]) * _sqrt_controller(np.abs(err[:, 2]), SHAPE_GAIN, SHAPE_MARGIN * a)
+        want[:, 2] = np.clip(want_z, -v_dn, v_up)
+        want += feed_vel
+        change = want - vel
+        norm = np.linalg.norm(change, axis=1)
+        step = np.minimum(1.0, a * dt_s / np.where(norm > 0, norm, 1.0))
+        acc = change * (step / dt_s)[:, None]
+        vel = vel + acc * dt_s
+        nxt = sp + vel * dt_s
+        # arrive exactly: the last step lands on the target instead of overshooting it
+        close = np.linalg.norm(err, axis=1) <= np.linalg.norm(vel, axis=1) * dt_s + 1e-9
+        nxt[close] = target[close]
+        vel[close] = feed_vel[close]
+        acc[close | raw] = 0.0
+        nxt[raw] = target[raw]
+        vel[raw] = feed_vel[raw]
+        self.setpoint[rows] = nxt
+        self.setpoint_vel[rows] = vel
+        self.setpoint_acc[rows] = acc
 
     def _rtl(
         self, rtl: np.ndarray, pos: np.ndarray, dt_s: float, speed_xy: np.ndarray, speed_up: np.ndarray

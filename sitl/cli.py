@@ -66,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         stream=sys.stderr,
     )
     log = logging.getLogger("sitl")
+    # the stepping thread must not hold the GIL for 5 ms while a Zenoh query waits for it
+    sys.setswitchinterval(0.0005)
     if not (0.01 <= args.speedup <= 100):
         print("sitl: error: --speedup must lie in [0.01, 100]", file=sys.stderr)
         return 2

@@ -569,8 +569,13 @@ class QuadrotorFleet14:
         if not over.any():
             return
         roll, pitch = x[_ROLL, over], x[_PITCH, over]
+        cos_tilt = np.cos(roll) * np.cos(pitch)
         heading_axis = np.array([np.cos(roll) * np.sin(pitch), -np.sin(roll), np.cos(roll) * np.cos(pitch)])
         roll, pitch = _roll_pitch(_cone_axis(heading_axis, cos_max))
+        # altitude first, as ArduCopter's attitude controller: keep the thrust's vertical part
+        # and give up the horizontal one (a tilted-back thrust vector would otherwise climb)
+        floor = self.airframe.min_thrust_n
+        x[_THRUST, over] = np.maximum(x[_THRUST, over] * np.maximum(cos_tilt, 0.0) / cos_max, floor)
         # cos(tilt) = c(phi) c(theta) falls at the rate grad . [phi', theta']
         grad = np.array([np.sin(roll) * np.cos(pitch), np.cos(roll) * np.sin(pitch)])
         w = x[_ROLL_PITCH_RATE, over]

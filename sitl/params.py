@@ -49,8 +49,16 @@ SPECS: tuple[ParamSpec, ...] = (
         "FENCE_ACTION", 1, 0, 4, _I8, "on breach: 0 report, 1 RTL (LAND if close to home), 2 LAND, 4 BRAKE"
     ),
     ParamSpec("FENCE_MARGIN", 2, 1, 10, _F, "m: distance inside a fence at which RTL ends its climb"),
-    ParamSpec("WPNAV_SPEED", 1000, 20, 2000, _F, "cm/s: horizontal speed of RTL and position holds"),
+    ParamSpec("WPNAV_SPEED", 1000, 20, 2000, _F, "cm/s: horizontal speed of guided targets and RTL"),
     ParamSpec("WPNAV_SPEED_UP", 250, 10, 1000, _F, "cm/s: climb speed (takeoff, RTL climb)"),
+    ParamSpec(
+        "WPNAV_ACCEL",
+        500,
+        0,
+        2000,
+        _F,
+        "cm/s/s: guided target shaping (0: the raw target; ArduCopter's default 250)",
+    ),
     ParamSpec("WPNAV_SPEED_DN", 150, 10, 500, _F, "cm/s: descent speed above the final landing stage"),
     ParamSpec("LAND_SPEED", 50, 30, 200, _F, "cm/s: final descent speed"),
     ParamSpec("LAND_ALT_LOW", 1000, 100, 10000, _F, "cm: below this the descent slows to LAND_SPEED"),

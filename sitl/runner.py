@@ -115,14 +115,17 @@ class Sitl:
         refused = sum(c.refused for c in self.server.counters)
         dropped = sum(link.stats.rejected for link in self.server.links)
         sensor = self.sensor.stats.answered if self.sensor else 0
+        lat = sorted(self.sensor.stats.latency_s[-1000:]) if self.sensor else []
+        p50 = lat[len(lat) // 2] * 1e3 if lat else float("nan")
         log.info(
-            "t=%.1f s: %d armed, %d clients, %d refused, %d dropped, %d sensor answers, %d overruns",
+            "t=%.1f s: %d armed, %d clients, %d refused, %d dropped, %d sensor answers (service p50 %.3f ms), %d overruns",
             sim.time_s,
             armed,
             clients,
             refused,
             dropped,
             sensor,
+            p50,
             self.overruns,
         )
 

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from fleet import frames
 from fleet.fleetfile import Fleet
-from sitl.autopilot import FS_FENCE, FS_GCS, GUIDED, Autopilot
+from sitl.autopilot import FS_FENCE, FS_GCS, FS_GUIDED_TIMEOUT, GUIDED, TARGET_NONE, Autopilot
 from sitl.dynamics import Airframe, Battery, LinearFleet4, QuadrotorFleet14
 from sitl.params import ParamTable
 from sitl.telemetry import Streams
@@ -35,6 +35,8 @@ SENSORS = (
     | M.MAV_SYS_STATUS_AHRS
 )
 FENCE_SENSOR = M.MAV_SYS_STATUS_GEOFENCE
+#: ArduPilot's "pre-arm checks pass" bit, which MAVSDK reads as ``is_armable``.
+PREARM_SENSOR = M.MAV_SYS_STATUS_PREARM_CHECK
 
 #: AUTOPILOT_VERSION capabilities.
 CAPABILITIES = (
@@ -87,6 +89,8 @@ class FleetSim:
         n_lead = fleet.network.n_boundary + 1
         gains[:n_lead] = fleet.mission.leader_gains.as_array()
         gains[n_lead:] = fleet.mission.follower_gains.as_array()
+        self.gains_k = gains
+        self._zero_vel = np.zeros((self.n, 3))
         model = QuadrotorFleet14 if physics == "quad14" else LinearFleet4
         self.dynamics = model(self.n, self.airframe, gains)
         spawn = fleet.spawn_positions()
@@ -103,6 +107,7 @@ class FleetSim:
         self.streams = Streams(self.n)
         self.home = fleet.world.home
         self._table = self._builders()
+        self._view = None
 
     # ---------------------------------------------------------------------------- physics
 
@@ -111,10 +116,21 @@ class FleetSim:
         dyn = self.dynamics
         ap = self.autopilot
         active = ap.armed.copy()
-        dyn.step(self.dt_s, ap.setpoint, ap.setpoint_vel, ap.yaw_setpoint, active)
+        # velocity and acceleration feed-forward folded into the position the law sees:
+        # k4 (r_d' - r) - k3 r' - k2 r'' with r_d' = r_d + (k3 v_d + k2 a_d) / k4
+        k = self.gains_k
+        target = ap.setpoint + (k[:, 2:3] * ap.setpoint_vel + k[:, 1:2] * ap.setpoint_acc) / k[:, 3:4]
+        dyn.step(self.dt_s, target, self._zero_vel, ap.yaw_setpoint, active)
         self.battery.step(self.dt_s, dyn.thrust_n, active)
         self.time_s += self.dt_s
+        self._view = None
         ap.step(self.time_s, self.dt_s, dyn.pos_m, dyn.vel_m_s, dyn.on_ground())
+
+    def armable(self, v: int) -> bool:
+        """Whether the pre-arm checks would pass now (mode aside)."""
+        ap = self.autopilot
+        failure = ap.prearm_failure(v, self.dynamics.pos_m[v], float(self.battery.voltage_v[v]))
+        return not ap.armed[v] and not failure
 
     @property
     def time_boot_ms(self) -> int:
@@ -164,9 +180,11 @@ class FleetSim:
     def sys_status(self, v: int):
         b = self.battery
         fence_on = self.params.value(v, "FENCE_ENABLE") != 0
-        present = SENSORS | FENCE_SENSOR
-        enabled = SENSORS | (FENCE_SENSOR if fence_on else 0)
+        present = SENSORS | FENCE_SENSOR | PREARM_SENSOR
+        enabled = SENSORS | (FENCE_SENSOR if fence_on else 0) | PREARM_SENSOR
         health = SENSORS | (0 if self.autopilot.fence_breached[v] else FENCE_SENSOR)
+        if self.armable(v):
+            health |= PREARM_SENSOR
         return M.MAVLink_sys_status_message(
             present,
             enabled,
@@ -186,11 +204,32 @@ class FleetSim:
     def system_time(self, v: int):
         return M.MAVLink_system_time_message(int((self.boot_unix_s + self.time_s) * 1e6), self.time_boot_ms)
 
+    def view(self) -> dict[str, list]:
+        """Every vehicle's telemetry quantities in MAVLink's frames and units, converted once a
+        step for the whole fleet (per-message conversion costs more than building the message)."""
+        if self._view is None:
+            dyn = self.dynamics
+            h = self.home
+            lat, lon, alt = frames.map_to_global(dyn.pos_m, h.latitude_deg, h.longitude_deg, h.altitude_m)
+            roll, pitch, yaw = dyn.attitude()
+            r, p, y = frames.attitude_map_to_ned(roll, pitch, yaw)
+            rates = getattr(dyn, "euler_rate_rad_s", None)
+            frd = np.zeros((self.n, 3)) if rates is None else rates * np.array([1.0, -1.0, -1.0])
+            self._view = {
+                "pos_ned": frames.map_to_ned(dyn.pos_m).tolist(),
+                "vel_ned": frames.map_to_ned(dyn.vel_m_s).tolist(),
+                "lat_e7": np.round(lat * 1e7).astype(np.int64).tolist(),
+                "lon_e7": np.round(lon * 1e7).astype(np.int64).tolist(),
+                "alt_mm": np.round(alt * 1000).astype(np.int64).tolist(),
+                "rel_mm": np.round(dyn.pos_m[:, 2] * 1000).astype(np.int64).tolist(),
+                "att": np.column_stack([r, p, y]).tolist(),
+                "rates": frd.tolist(),
+            }
+        return self._view
+
     def _global(self, v: int) -> tuple[int, int, int]:
-        lat, lon, alt = frames.map_to_global(
-            self.dynamics.pos_m[v], self.home.latitude_deg, self.home.longitude_deg, self.home.altitude_m
-        )
-        return round(float(lat) * 1e7), round(float(lon) * 1e7), round(float(alt) * 1000)
+        view = self.view()
+        return view["lat_e7"][v], view["lon_e7"][v], view["alt_mm"][v]
 
     def gps_raw_int(self, v: int):
         lat, lon, alt = self._global(v)
@@ -210,40 +249,39 @@ class FleetSim:
             16,
         )
 
-    def _attitude_ned(self, v: int) -> tuple[float, float, float, np.ndarray]:
-        roll, pitch, yaw = self.dynamics.attitude()
-        r, p, y = frames.attitude_map_to_ned(roll[v], pitch[v], yaw[v])
-        rates = getattr(self.dynamics, "euler_rate_rad_s", np.zeros((self.n, 3)))[v]
-        return float(r), float(p), float(y), rates
-
     def attitude(self, v: int):
-        r, p, y, rates = self._attitude_ned(v)
+        view = self.view()
+        r, p, y = view["att"][v]
         # body rates: small-angle map from the paper's Euler rates (FLU -> FRD flips y and z)
-        return M.MAVLink_attitude_message(
-            self.time_boot_ms, r, p, y, float(rates[0]), float(-rates[1]), float(-rates[2])
-        )
+        wx, wy, wz = view["rates"][v]
+        return M.MAVLink_attitude_message(self.time_boot_ms, r, p, y, wx, wy, wz)
 
     def local_position_ned(self, v: int):
-        pos = frames.map_to_ned(self.dynamics.pos_m[v])
-        vel = frames.map_to_ned(self.dynamics.vel_m_s[v])
+        view = self.view()
         return M.MAVLink_local_position_ned_message(
-            self.time_boot_ms, *(float(c) for c in pos), *(float(c) for c in vel)
+            self.time_boot_ms, *view["pos_ned"][v], *view["vel_ned"][v]
         )
 
     def global_position_int(self, v: int):
-        lat, lon, alt = self._global(v)
-        vel = frames.map_to_ned(self.dynamics.vel_m_s[v]) * 100
-        _, _, yaw, _ = self._attitude_ned(v)
-        hdg = round(math.degrees(yaw) % 360 * 100) % 36000
-        rel = round(float(self.dynamics.pos_m[v, 2]) * 1000)
+        view = self.view()
+        vn, ve, vd = (int(c * 100) for c in view["vel_ned"][v])
+        hdg = round(math.degrees(view["att"][v][2]) % 360 * 100) % 36000
         return M.MAVLink_global_position_int_message(
-            self.time_boot_ms, lat, lon, alt, rel, int(vel[0]), int(vel[1]), int(vel[2]), hdg
+            self.time_boot_ms,
+            view["lat_e7"][v],
+            view["lon_e7"][v],
+            view["alt_mm"][v],
+            view["rel_mm"][v],
+            vn,
+            ve,
+            vd,
+            hdg,
         )
 
     def vfr_hud(self, v: int):
         vel = self.dynamics.vel_m_s[v]
         speed = float(math.hypot(vel[0], vel[1]))
-        _, _, yaw, _ = self._attitude_ned(v)
+        yaw = self.view()["att"][v][2]
         throttle = int(np.clip(self.dynamics.thrust_n[v] / self.airframe.max_thrust_n * 100, 0, 100))
         alt = float(self.home.altitude_m + self.dynamics.pos_m[v, 2])
         return M.MAVLink_vfr_hud_message(
@@ -254,8 +292,10 @@ class FleetSim:
         ap = self.autopilot
         if not (ap.armed[v] and ap.mode[v] == GUIDED):
             return None
-        pos = frames.map_to_ned(ap.setpoint[v])
-        vel = frames.map_to_ned(ap.setpoint_vel[v])
+        # the target as received (what the vehicle is flying to), not the shaped carrot
+        streaming = ap.target_kind[v] != TARGET_NONE and not ap.failsafe[v] & FS_GUIDED_TIMEOUT
+        pos = frames.map_to_ned(ap.target_pos[v] if streaming else ap.setpoint[v])
+        vel = frames.map_to_ned(ap.target_vel[v] if streaming else ap.setpoint_vel[v])
         yaw = float(frames.yaw_map_to_ned(ap.yaw_setpoint[v]))
         mask = (
             M.POSITION_TARGET_TYPEMASK_AX_IGNORE

@@ -4,7 +4,6 @@ inside a zone (the ``world/targets`` queryable)."""
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -76,8 +75,9 @@ class SensorStats:
 class SensorService:
     """The ``world/targets`` queryable on a Zenoh session.
 
-    Queries are handed from zenoh's callback thread to a worker thread, which computes and
-    replies (zenoh's callbacks must not block or call back into zenoh).
+    A query is answered inside zenoh's callback, as zenoh's own queryable examples do: the
+    answer costs about 0.1 ms for a 500-target world, and handing it to another Python thread
+    would cost more than that in wake-up and GIL latency.
 
     Args:
         session: an open Zenoh session.
@@ -88,49 +88,39 @@ class SensorService:
     def __init__(self, session, fleet_name: str, world: World) -> None:
         self.world = world
         self.stats = SensorStats()
-        self._queue: queue.Queue = queue.Queue(maxsize=4096)
-        self._stop = threading.Event()
-        self._worker = threading.Thread(target=self._serve, name="world-sensor", daemon=True)
-        self._worker.start()
+        self._lock = threading.Lock()
         self.key = keys.world_targets(fleet_name)
         self._queryable = session.declare_queryable(self.key, self._on_query)
 
     def _on_query(self, query) -> None:
+        started = time.perf_counter()
+        stats = self.stats
         try:
-            self._queue.put_nowait((time.perf_counter(), query))
-        except queue.Full:
-            self.stats.rejected += 1  # dropped: the querier times out, as for a lost packet
-
-    def _serve(self) -> None:
-        while not self._stop.is_set():
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            answer = self.world.sense(ZoneQuery.decode(payload))
+            query.reply(self.key, answer.encode())
+            with self._lock:
+                stats.queries += 1
+                stats.answered += 1
+                stats.regenerated += int(answer.regenerated)
+                if len(stats.latency_s) >= 100_000:
+                    del stats.latency_s[:50_000]
+                stats.latency_s.append(time.perf_counter() - started)
+        except CodecError as exc:
+            with self._lock:
+                stats.queries += 1
+                stats.rejected += 1
             try:
-                started, query = self._queue.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            self.stats.queries += 1
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                answer = self.world.sense(ZoneQuery.decode(payload))
-                query.reply(self.key, answer.encode())
-                self.stats.answered += 1
-                self.stats.regenerated += int(answer.regenerated)
-                if len(self.stats.latency_s) < 100_000:
-                    self.stats.latency_s.append(time.perf_counter() - started)
-            except CodecError as exc:
-                self.stats.rejected += 1
-                try:
-                    query.reply_err(f"bad zone query: {exc}".encode())
-                except Exception:
-                    pass
+                query.reply_err(f"bad zone query: {exc}".encode())
             except Exception:
-                self.stats.rejected += 1
-                log.exception("world sensor failed on a query")
-            finally:
-                query.drop()
+                pass
+        except Exception:
+            with self._lock:
+                stats.queries += 1
+                stats.rejected += 1
+            log.exception("world sensor failed on a query")
 
     def close(self) -> None:
-        self._stop.set()
-        self._worker.join(timeout=2.0)
         try:
             self._queryable.undeclare()
         except Exception:

@@ -1,0 +1,96 @@
+"""The world sensor: a sitl process serves ``covernet/<fleet>/world/targets`` through a real Zenoh
+router on loopback, answering a zone's targets, regenerated stand-ins for an empty zone, and
+an error for a bad query."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import zenoh
+from support import Process, free_tcp_port, free_udp_base, write_fleet
+
+from covernet import geometry
+from fleet import keys
+from fleet.codecs import ZoneQuery, ZoneTargets
+from fleet.fleetfile import load
+from fleet.zsession import client_config, router_config
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[zenoh.Session, str]]:
+    tmp = tmp_path_factory.mktemp("world")
+    router_port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{router_port}"
+    router = zenoh.open(router_config([endpoint]))
+    fleet_path = write_fleet(
+        tmp / "fleet.toml", free_udp_base(9), layers=1, name="worldtest", router_port=router_port
+    )
+    proc = Process(["-m", "sitl.cli", "--fleet", str(fleet_path), "--speedup", "1"], tmp / "sitl.log")
+    session = zenoh.open(client_config(endpoint))
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            alive = list(session.liveliness().get(keys.alive("worldtest", "sitl"), timeout=1.0))
+            if any(r.ok is not None for r in alive):
+                break
+            time.sleep(0.2)
+        else:
+            raise AssertionError(proc.log())
+        yield session, str(fleet_path)
+    finally:
+        session.close()
+        assert proc.stop() == 0, proc.log()
+        router.close()
+
+
+def ask(session: zenoh.Session, payload: bytes) -> list:
+    return list(session.get(keys.world_targets("worldtest"), payload=payload, timeout=5.0))
+
+
+def test_zone_answer_holds_exactly_the_targets_inside(world) -> None:
+    session, fleet_path = world
+    targets = load(fleet_path).targets()
+    zone = np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 40.0]])
+    replies = ask(session, ZoneQuery(zone).encode())
+    assert len(replies) == 1 and replies[0].ok is not None
+    answer = ZoneTargets.decode(replies[0].ok.payload.to_bytes())
+    inside = geometry.inside(geometry.barycentric_in(targets.positions[:, :2], zone))
+    assert not answer.regenerated
+    assert len(answer.positions) == int(inside.sum()) > 0
+    np.testing.assert_allclose(np.sort(answer.positions[:, 0]), np.sort(targets.positions[inside, 0]))
+    # a margin widens the zone
+    wide = ZoneTargets.decode(ask(session, ZoneQuery(zone, margin_m=5.0).encode())[0].ok.payload.to_bytes())
+    assert len(wide.positions) > len(answer.positions)
+
+
+def test_empty_zone_is_answered_with_regenerated_targets(world) -> None:
+    session, _ = world
+    zone = np.array([[45.0, 45.0], [49.0, 45.0], [45.0, 49.0]])  # a corner the ellipse never reaches
+    answer = ZoneTargets.decode(ask(session, ZoneQuery(zone).encode())[0].ok.payload.to_bytes())
+    assert answer.regenerated and len(answer.positions) > 0
+    assert (geometry.barycentric_in(answer.positions[:, :2], zone) > 0).all()
+    assert (answer.intensity > 0).all() and answer.intensity.max() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"not json",
+        b'{"zone": [[0, 0], [1, 0]]}',
+        b'{"zone": [[0, 0], [1, 0], [0, "x"]]}',
+        b'{"zone": [[0, 0], [1e300, 0], [0, 1]]}',
+        b"[1, 2, 3]",
+    ],
+)
+def test_bad_queries_get_an_error_not_silence(world, payload: bytes) -> None:
+    session, _ = world
+    replies = ask(session, payload)
+    assert len(replies) == 1 and replies[0].ok is None
+    assert b"bad zone query" in replies[0].err.payload.to_bytes()
+    # and the sensor still answers a good query afterwards
+    good = ask(session, ZoneQuery(np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])).encode())
+    assert good[0].ok is not None
