@@ -1,19 +1,185 @@
-"""Command line of ``agent-bridge`` (the live bridge is issue 4; this entry point only reserves it)."""
+"""Command line of ``agent-bridge``: one vehicle's companion computer (or several, hosted
+together on a small machine).
+
+Exit codes: 0 stopped cleanly, 1 failure (no Zenoh router, the vehicle link cannot open),
+2 bad input.
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import signal
 import sys
+from pathlib import Path
+
+from agent_bridge.bridge import Bridge
+from agent_bridge.host import BridgeHost
+from fleet.errors import FleetError
+from fleet.mavconn import MavlinkUrlError, parse_url
+from fleet.zsession import ZenohUnavailableError, open_client
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+def parse_ids(text: str) -> list[int]:
+    """``6-57`` or ``6,7,9-12``: agent ids."""
+    ids: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise argparse.ArgumentTypeError(f"not an id list: {text!r} (use 6-57 or 6,7,9-12)")
+        a, b = int(lo), int(hi) if sep else int(lo)
+        if a < 1 or b < a:
+            raise argparse.ArgumentTypeError(f"bad id range {part!r}")
+        ids.extend(range(a, b + 1))
+    if not ids:
+        raise argparse.ArgumentTypeError("no agent ids")
+    return ids
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="agent-bridge",
+        description=(
+            "The companion computer of one vehicle: takes the mission from the gcs over Zenoh, reads its vehicle's "
+            "position over MAVLink, exchanges states with its in-neighbours, asks its sensor for the targets in its zone, "
+            "learns its weights and streams SET_POSITION_TARGET_LOCAL_NED. Either --id and --mavlink (one bridge, as on a "
+            "real companion computer), or --fleet and --ids (several bridges in one process, each with its own link)."
+        ),
+    )
+    parser.add_argument("--id", type=int, help="this agent's id (paper numbering)")
+    parser.add_argument(
+        "--mavlink",
+        help="the vehicle link, a pymavlink URL: udpout:127.0.0.1:5760, udpin:0.0.0.0:14550, /dev/ttyACM0,115200",
+    )
+    parser.add_argument(
+        "--zenoh",
+        type=Path,
+        default=None,
+        help="Zenoh client config (JSON5); default: a client of tcp/127.0.0.1:7447",
+    )
+    parser.add_argument(
+        "--router",
+        default=None,
+        help="the Zenoh router endpoint, if no --zenoh config (default tcp/127.0.0.1:7447)",
+    )
+    parser.add_argument(
+        "--fleet-name",
+        default=None,
+        help="follow only this fleet's mission (default: the first that names this agent)",
+    )
+    parser.add_argument(
+        "--fleet", type=Path, default=None, help="fleet file, with --ids: vehicle links and router from it"
+    )
+    parser.add_argument(
+        "--ids", type=parse_ids, default=None, help="agents to host in this process, e.g. 6-57"
+    )
+    parser.add_argument(
+        "--zenoh-timeout-s", type=float, default=60.0, help="how long to wait for the router (default 60 s)"
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="agent-bridge", description="One vehicle's companion computer.")
-    parser.add_argument("--id", type=int, help="agent id")
-    parser.add_argument("--mavlink", help="pymavlink connection URL")
-    parser.add_argument("--zenoh", help="Zenoh config file")
-    parser.parse_args(argv)
-    print("agent-bridge: the live bridge is not implemented yet", file=sys.stderr)
-    return 2
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s agent-bridge: %(message)s",
+        stream=sys.stderr,
+    )
+    sys.setswitchinterval(0.0005)
+    log = logging.getLogger("agent_bridge")
+    router = args.router or DEFAULT_ROUTER
+    fleet_name = args.fleet_name
+    try:
+        if args.ids is not None:
+            if args.fleet is None:
+                parser.error("--ids needs --fleet (the vehicles' links come from the fleet file)")
+            from fleet.fleetfile import load
+
+            fleet = load(args.fleet)
+            fleet_name = fleet_name or fleet.name
+            router = args.router or fleet.zenoh.router
+            bad = [i for i in args.ids if not 1 <= i <= fleet.network.n_agents]
+            if bad:
+                print(
+                    f"agent-bridge: error: --ids: agent {bad[0]} is not in {fleet.path} (1..{fleet.network.n_agents})",
+                    file=sys.stderr,
+                )
+                return 2
+            specs = [
+                (i, f"udpout:{fleet.vehicle(i).host}:{fleet.vehicle(i).port}", fleet.vehicle(i).system_id)
+                for i in args.ids
+            ]
+            config = args.zenoh or fleet.zenoh.config
+        else:
+            if args.id is None or args.mavlink is None:
+                parser.error("give --id and --mavlink (or --fleet and --ids)")
+            if args.id < 1:
+                parser.error("--id must be >= 1")
+            parse_url(args.mavlink)
+            specs = [(args.id, args.mavlink, None)]
+            config = args.zenoh
+        if config is not None and not Path(config).is_file():
+            print(f"agent-bridge: error: --zenoh: {config} is not a readable file", file=sys.stderr)
+            return 2
+        bridges = [Bridge(agent_id, url, sysid) for agent_id, url, sysid in specs]
+    except MavlinkUrlError as exc:
+        print(f"agent-bridge: error: --mavlink: {exc}", file=sys.stderr)
+        return 2
+    except FleetError as exc:
+        print(f"agent-bridge: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"agent-bridge: error: cannot open the vehicle link: {exc}", file=sys.stderr)
+        return 1
+    stopping = {"flag": False}
+
+    def stop(signum, _frame) -> None:
+        stopping["flag"] = True
+        if host is not None:
+            host.stop_event.set()
+
+    host = None
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        session = open_client(router, config, args.zenoh_timeout_s, lambda: stopping["flag"])
+    except ZenohUnavailableError as exc:
+        print(f"agent-bridge: error: {exc}", file=sys.stderr)
+        for b in bridges:
+            b.close()
+        return 1
+    host = BridgeHost(session, bridges, fleet_name)
+    if stopping["flag"]:
+        host.stop_event.set()
+    ids = [b.agent_id for b in bridges]
+    log.info(
+        "bridging agent%s %s",
+        "s" if len(ids) > 1 else "",
+        ids[0] if len(ids) == 1 else f"{ids[0]}..{ids[-1]} ({len(ids)})",
+    )
+    try:
+        host.run()
+    finally:
+        host.close()
+        session.close()
+        st = [b.stats for b in bridges]
+        log.info(
+            "stopped after %d setpoints, %d decisions, %d sensor queries, %d stale-neighbour holds (%d payloads rejected)",
+            sum(s.setpoints for s in st),
+            sum(s.decisions for s in st),
+            sum(s.queries for s in st),
+            sum(s.stale_events for s in st),
+            host.rejected,
+        )
+    return 0
 
 
 if __name__ == "__main__":

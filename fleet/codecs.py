@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -61,6 +61,23 @@ def _number(doc: dict[str, Any], key: str, default: float | None = None, limit: 
     if not math.isfinite(value) or abs(value) > limit:
         raise CodecError(f"{key}: {value} is not a finite number within {limit:g}")
     return value
+
+
+def _vec3(value: Any, key: str) -> tuple[float, float, float]:
+    """A finite 3-vector, validated in plain Python (the hot path of every state message)."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise CodecError(f"{key}: not a list of 3 numbers")
+    out = []
+    for c in value:
+        if (
+            isinstance(c, bool)
+            or not isinstance(c, (int, float))
+            or not math.isfinite(c)
+            or abs(c) > MAX_COORD_M
+        ):
+            raise CodecError(f"{key}: coordinates must be finite numbers within {MAX_COORD_M:g} m")
+        out.append(float(c))
+    return (out[0], out[1], out[2])
 
 
 def _points(value: Any, key: str, dims: tuple[int, ...], count: int | None = None) -> np.ndarray:
@@ -167,3 +184,298 @@ class ZoneTargets:
         if (inten <= 0).any() or (inten > 1).any():
             raise CodecError("targets: intensities must lie in (0, 1]")
         return ZoneTargets(rows[:, :3].copy(), inten.copy(), bool(flags & 1))
+
+
+# ------------------------------------------------------------------------------------ mission
+
+MISSION_FORMAT = "covernet.mission/1"
+PHASES = ("standby", "coverage", "hold", "land", "rtl")
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """What one agent's bridge is told: its role, its in-neighbours (followers) or its fixed
+    target (leaders, map frame), and its vehicle's MAVLink system id."""
+
+    agent_id: int
+    role: str
+    in_neighbours: tuple[int, ...] = ()
+    target: tuple[float, float, float] | None = None
+    system_id: int = 0
+
+
+@dataclass(frozen=True)
+class Mission:
+    """The mission as the gcs publishes it to the fleet (``covernet/<fleet>/mission``).
+
+    It carries the network and the leaders' targets, never a follower's desired position: no
+    agent uses Algorithm 1. ``version`` changes with the geometry, ``phase`` with operations.
+
+    Attributes:
+        fleet: the fleet's name.
+        version: increases with every new geometry.
+        phase: ``standby`` (fly nothing), ``coverage`` (run the law), ``hold`` (hold the last
+            setpoint), ``land`` / ``rtl`` (stop streaming; the gcs commands the vehicles).
+        dim: 2 or 3.
+        altitude_m: the mission altitude.
+        epsilon: weight lower bound.
+        setpoint_rate_hz: decisions and setpoints per simulated second.
+        time_scale: simulated seconds per wall second (the sitl's speed factor; 1 for real).
+        sensor_margin_m: how far zone queries widen the zone (a cache against re-querying).
+        stale_after_s: a neighbour state older than this (simulated seconds) is stale.
+        agents: every agent's spec, by id.
+    """
+
+    fleet: str
+    version: int
+    phase: str
+    dim: int
+    altitude_m: float
+    epsilon: float
+    setpoint_rate_hz: float
+    time_scale: float
+    sensor_margin_m: float
+    stale_after_s: float
+    agents: dict[int, AgentSpec]
+
+    def encode(self) -> bytes:
+        agents = {}
+        for a in self.agents.values():
+            entry: dict[str, Any] = {"role": a.role, "system_id": a.system_id}
+            if a.in_neighbours:
+                entry["in_neighbours"] = list(a.in_neighbours)
+            if a.target is not None:
+                entry["target"] = list(a.target)
+            agents[str(a.agent_id)] = entry
+        doc = {
+            "format": MISSION_FORMAT,
+            "fleet": self.fleet,
+            "version": self.version,
+            "phase": self.phase,
+            "dim": self.dim,
+            "altitude_m": self.altitude_m,
+            "epsilon": self.epsilon,
+            "setpoint_rate_hz": self.setpoint_rate_hz,
+            "time_scale": self.time_scale,
+            "sensor_margin_m": self.sensor_margin_m,
+            "stale_after_s": self.stale_after_s,
+            "agents": agents,
+        }
+        return json.dumps(doc, separators=(",", ":")).encode()
+
+    @staticmethod
+    def decode(payload: bytes) -> Mission:
+        doc = _json(payload)
+        if doc.get("format") != MISSION_FORMAT:
+            raise CodecError(f"not a {MISSION_FORMAT} document")
+        fleet = doc.get("fleet")
+        if not isinstance(fleet, str) or not fleet:
+            raise CodecError("fleet: not a name")
+        version = doc.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 0:
+            raise CodecError("version: not a whole number")
+        phase = doc.get("phase")
+        if phase not in PHASES:
+            raise CodecError(f"phase: one of {', '.join(PHASES)}")
+        dim = doc.get("dim")
+        if dim not in (2, 3):
+            raise CodecError("dim: 2 or 3")
+        raw_agents = doc.get("agents")
+        if not isinstance(raw_agents, dict) or not raw_agents or len(raw_agents) > 200_000:
+            raise CodecError("agents: not a table of agents")
+        agents: dict[int, AgentSpec] = {}
+        for key, entry in raw_agents.items():
+            if not key.isdigit() or not isinstance(entry, dict):
+                raise CodecError(f"agents: bad entry {key!r}")
+            agent_id = int(key)
+            role = entry.get("role")
+            if role not in ("boundary", "core", "follower"):
+                raise CodecError(f"agents.{key}.role: boundary, core or follower")
+            nbrs = entry.get("in_neighbours", [])
+            if not isinstance(nbrs, list) or not all(
+                isinstance(j, int) and not isinstance(j, bool) for j in nbrs
+            ):
+                raise CodecError(f"agents.{key}.in_neighbours: a list of agent ids")
+            target = None
+            if "target" in entry:
+                t = _points([entry["target"]], f"agents.{key}.target", (3,))
+                target = (float(t[0, 0]), float(t[0, 1]), float(t[0, 2]))
+            if role == "follower" and len(nbrs) != dim + 1:
+                raise CodecError(f"agents.{key}: a follower has {dim + 1} in-neighbours")
+            if role != "follower" and target is None:
+                raise CodecError(f"agents.{key}: a leader needs a target")
+            sid = entry.get("system_id", 0)
+            if isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 255:
+                raise CodecError(f"agents.{key}.system_id: 0..255")
+            agents[agent_id] = AgentSpec(agent_id, role, tuple(nbrs), target, sid)
+        for a in agents.values():
+            for j in a.in_neighbours:
+                if j not in agents:
+                    raise CodecError(f"agents.{a.agent_id}: in-neighbour {j} is not in the mission")
+        return Mission(
+            fleet=fleet,
+            version=version,
+            phase=phase,
+            dim=dim,
+            altitude_m=_number(doc, "altitude_m"),
+            epsilon=_number(doc, "epsilon", limit=0.5),
+            setpoint_rate_hz=_positive(doc, "setpoint_rate_hz", 1000.0),
+            time_scale=_positive(doc, "time_scale", 100.0),
+            sensor_margin_m=_number(doc, "sensor_margin_m", 0.0),
+            stale_after_s=_positive(doc, "stale_after_s", 3600.0),
+            agents=agents,
+        )
+
+    def with_phase(self, phase: str) -> Mission:
+        if phase not in PHASES:
+            raise ValueError(f"phase must be one of {PHASES}")
+        return replace(self, phase=phase)
+
+
+def _positive(doc: dict[str, Any], key: str, limit: float) -> float:
+    value = _number(doc, key, limit=limit)
+    if value <= 0:
+        raise CodecError(f"{key}: must be > 0")
+    return value
+
+
+# -------------------------------------------------------------------------------- agent state
+
+
+@dataclass(frozen=True)
+class AgentState:
+    """An agent's state (``agent/<id>/state``): position and velocity in the map frame.
+
+    Attributes:
+        agent_id: the agent.
+        version: the mission version the bridge runs.
+        sim_time_s: the vehicle's clock (``time_boot_ms``) when the position was measured.
+        wall_time_s: the bridge's wall clock (Unix seconds) when it published.
+        pos_m, vel_m_s: map frame.
+        status: the bridge's state: ``no-mission``, ``standby``, ``active``, ``hold``,
+            ``link-lost``, ``stopped``.
+    """
+
+    agent_id: int
+    version: int
+    sim_time_s: float
+    wall_time_s: float
+    pos_m: tuple[float, float, float]
+    vel_m_s: tuple[float, float, float]
+    status: str
+
+    def encode(self) -> bytes:
+        return json.dumps(
+            {
+                "id": self.agent_id,
+                "v": self.version,
+                "t": round(self.sim_time_s, 6),
+                "wall": round(self.wall_time_s, 6),
+                "pos": [round(c, 4) for c in self.pos_m],
+                "vel": [round(c, 4) for c in self.vel_m_s],
+                "status": self.status,
+            },
+            separators=(",", ":"),
+        ).encode()
+
+    @staticmethod
+    def decode(payload: bytes, expected_id: int | None = None) -> AgentState:
+        doc = _json(payload)
+        agent_id = doc.get("id")
+        if isinstance(agent_id, bool) or not isinstance(agent_id, int) or agent_id < 1:
+            raise CodecError("id: not an agent id")
+        if expected_id is not None and agent_id != expected_id:
+            raise CodecError(f"id: {agent_id} published on agent {expected_id}'s key")
+        version = doc.get("v", 0)
+        if isinstance(version, bool) or not isinstance(version, int):
+            raise CodecError("v: not a version")
+        status = doc.get("status")
+        if not isinstance(status, str) or len(status) > 32:
+            raise CodecError("status: not a short string")
+        return AgentState(
+            agent_id,
+            version,
+            _number(doc, "t", limit=1e10),
+            _number(doc, "wall", limit=1e11),
+            _vec3(doc.get("pos"), "pos"),
+            _vec3(doc.get("vel"), "vel"),
+            status,
+        )
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """A follower's (or leader's) coverage report (``agent/<id>/coverage``).
+
+    Attributes:
+        agent_id: the agent.
+        sim_time_s: its vehicle clock at the decision.
+        weights: in-neighbour id -> weight (empty for leaders).
+        zone_count: targets seen inside the zone.
+        zone_state: ``ok``, ``regenerated``, ``degenerate``, ``empty`` (or ``leader``).
+        setpoint_m: the setpoint sent, map frame.
+        status: the bridge's state (as in :class:`AgentState`).
+        latency_ms: from the newest neighbour state used to the setpoint sent (wall clock).
+    """
+
+    agent_id: int
+    sim_time_s: float
+    weights: dict[int, float]
+    zone_count: int
+    zone_state: str
+    setpoint_m: tuple[float, float, float]
+    status: str
+    latency_ms: float = 0.0
+
+    def encode(self) -> bytes:
+        return json.dumps(
+            {
+                "id": self.agent_id,
+                "t": round(self.sim_time_s, 6),
+                "weights": {str(k): round(v, 9) for k, v in self.weights.items()},
+                "zone_count": self.zone_count,
+                "zone_state": self.zone_state,
+                "setpoint": [round(c, 4) for c in self.setpoint_m],
+                "status": self.status,
+                "latency_ms": round(self.latency_ms, 3),
+            },
+            separators=(",", ":"),
+        ).encode()
+
+    @staticmethod
+    def decode(payload: bytes) -> Coverage:
+        doc = _json(payload)
+        agent_id = doc.get("id")
+        if isinstance(agent_id, bool) or not isinstance(agent_id, int) or agent_id < 1:
+            raise CodecError("id: not an agent id")
+        raw = doc.get("weights", {})
+        if not isinstance(raw, dict) or len(raw) > 8:
+            raise CodecError("weights: not a table")
+        weights = {}
+        for k, v in raw.items():
+            if (
+                not k.isdigit()
+                or isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+            ):
+                raise CodecError("weights: id -> finite number")
+            weights[int(k)] = float(v)
+        count = doc.get("zone_count", 0)
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise CodecError("zone_count: not a count")
+        sp = _vec3(doc.get("setpoint"), "setpoint")
+        zone_state = doc.get("zone_state", "")
+        status = doc.get("status", "")
+        if not isinstance(zone_state, str) or not isinstance(status, str):
+            raise CodecError("zone_state, status: strings")
+        return Coverage(
+            agent_id,
+            _number(doc, "t", limit=1e10),
+            weights,
+            count,
+            zone_state[:32],
+            sp,
+            status[:32],
+            _number(doc, "latency_ms", 0.0, limit=1e9),
+        )

@@ -28,6 +28,16 @@ def ned_to_map(pos_ned_m: np.ndarray) -> np.ndarray:
     return map_to_ned(pos_ned_m)
 
 
+def ned_to_map_xyz(north: float, east: float, down: float) -> tuple[float, float, float]:
+    """One NED vector to the map frame, as plain floats (for per-message paths)."""
+    return (float(east), float(north), -float(down))
+
+
+def map_to_ned_xyz(x_east: float, y_north: float, z_up: float) -> tuple[float, float, float]:
+    """One map vector to NED, as plain floats."""
+    return (float(y_north), float(x_east), -float(z_up))
+
+
 def map_to_global(
     pos_map_m: np.ndarray, home_lat_deg: float, home_lon_deg: float, home_alt_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

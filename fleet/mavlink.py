@@ -33,6 +33,7 @@ class LinkStats:
     bad_signature: int = 0
     unknown_id: int = 0
     truncated: int = 0
+    skipped: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -73,8 +74,12 @@ class MavLink:
     def signed(self) -> bool:
         return self.mav.signing.secret_key is not None
 
-    def feed(self, datagram: bytes) -> list:
-        """Parse one datagram.
+    def feed(self, datagram: bytes, stream: bool = False, wanted: frozenset[int] | None = None) -> list:
+        """Parse one datagram (or, with ``stream``, the next bytes of a TCP or serial stream).
+
+        ``wanted`` (message ids): an unsigned datagram that holds exactly one MAVLink 2 message
+        of another id is counted and skipped without decoding it (telemetry a client does not
+        use costs no parse).
 
         Returns:
             The valid messages of known types it held, in order. Garbage, bad CRCs, bad or
@@ -82,6 +87,19 @@ class MavLink:
             dropped and counted in :attr:`stats`; a datagram never leaves state behind.
         """
         self.stats.datagrams += 1
+        if (
+            wanted is not None
+            and not stream
+            and len(datagram) >= 12
+            and datagram[0] == 0xFD
+            and datagram[2] == 0
+        ):
+            if (
+                len(datagram) == datagram[1] + 12
+                and (datagram[7] | datagram[8] << 8 | datagram[9] << 16) not in wanted
+            ):
+                self.stats.skipped += 1
+                return []
         out = []
         try:
             msgs = self.mav.parse_buffer(datagram) or []
@@ -101,6 +119,8 @@ class MavLink:
                 out.append(msg)
                 self.stats.messages += 1
                 self.stats.by_type[kind] = self.stats.by_type.get(kind, 0) + 1
+        if stream:
+            return out
         if len(self.mav.buf) > self.mav.buf_index:
             self.stats.truncated += 1
         # UDP datagrams are self-contained: a partial packet must not swallow the next one

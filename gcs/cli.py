@@ -12,7 +12,8 @@ import sys
 
 from covernet.errors import CovernetError
 from fleet.errors import FleetError
-from gcs import offline
+from fleet.zsession import ZenohUnavailableError
+from gcs import live, offline
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -29,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     offline.register(sub)
+    live.register(sub)
     return parser
 
 
@@ -42,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return int(args.func(args) or EXIT_OK)
+    except ZenohUnavailableError as exc:
+        print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except (FleetError, CovernetError) as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,0 +1,389 @@
+"""One vehicle's companion computer: the coverage law between its MAVLink link and Zenoh.
+
+A :class:`Bridge` owns its vehicle's link and its own state; the :class:`agent_bridge.host.
+BridgeHost` that hosts it does the Zenoh I/O and the timing. Everything the bridge knows of the
+fleet comes from the mission (its in-neighbours, or its target if it leads), its in-neighbours'
+states, and the targets its sensor reports inside its zone.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from covernet import geometry
+from covernet.law import STATE_NAMES, FollowerLaw
+from fleet import frames
+from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, ZoneQuery, ZoneTargets
+from fleet.mavconn import MavConnection
+
+M = mavlink2
+log = logging.getLogger(__name__)
+
+#: Position-only SET_POSITION_TARGET_LOCAL_NED (velocity, acceleration, yaw and yaw rate ignored).
+POSITION_MASK = 0b110111111000
+#: The companion computer's MAVLink component id.
+COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER
+#: Neighbour positions within this of the last decision's reuse it, metres.
+REUSE_TOL_M = 1e-4
+#: No LOCAL_POSITION_NED for this long (wall seconds) and the vehicle link counts as lost.
+LINK_TIMEOUT_S = 1.0
+#: The vehicle messages a bridge reads; the rest of the telemetry is skipped unparsed.
+WANTED = frozenset(
+    {
+        M.MAVLINK_MSG_ID_HEARTBEAT,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_COMMAND_ACK,
+        M.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
+#: States a neighbour must report for its position to be used.
+USABLE = frozenset({"standby", "active", "hold"})
+
+
+@dataclass
+class SensorCache:
+    """The last zone answer: the zone it was asked for and the targets it returned."""
+
+    zone: np.ndarray
+    margin_m: float
+    points: np.ndarray
+    intensity: np.ndarray
+    regenerated: bool
+    wide_frame: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.regenerated and self.margin_m > 0:
+            self.wide_frame = geometry.frame_of(ZoneQuery(self.zone, self.margin_m).widened())
+
+    def covers(self, zone: np.ndarray, tol_m: float) -> bool:
+        """Whether this answer still describes ``zone`` ``(n+1, n)``: inside the widened zone
+        it was asked for, or (for a regenerated answer, valid for one zone only) the same zone
+        within ``tol_m``."""
+        if self.regenerated or self.margin_m <= 0:
+            return bool(np.abs(zone - self.zone).max() <= tol_m)
+        if self.wide_frame is None:
+            return False
+        origin, inverse = self.wide_frame
+        tail = (zone - origin) @ inverse.T
+        return bool((tail >= 0).all() and (tail.sum(axis=1) <= 1).all())
+
+
+@dataclass
+class BridgeStats:
+    """What the bridge did: counts and the neighbour-state -> setpoint latencies (ms)."""
+
+    setpoints: int = 0
+    decisions: int = 0
+    queries: int = 0
+    rejected_samples: int = 0
+    stale_events: int = 0
+    latency_ms: list[float] = field(default_factory=list)
+
+
+class Bridge:
+    """The companion computer of one agent.
+
+    Args:
+        agent_id: the agent (paper numbering).
+        mavlink_url: its vehicle, as a pymavlink URL (``udpout:127.0.0.1:5760``, a serial port).
+        system_id: the vehicle's MAVLink system id if known (else learned from its heartbeat).
+    """
+
+    def __init__(self, agent_id: int, mavlink_url: str, system_id: int | None = None) -> None:
+        self.agent_id = agent_id
+        self.url = mavlink_url
+        self.link = MavConnection(mavlink_url, system_id or agent_id % 255 or 1, COMPONENT_ID, wanted=WANTED)
+        self.vehicle_sysid = system_id
+        self.mission: Mission | None = None
+        self.spec: AgentSpec | None = None
+        self.law: FollowerLaw | None = None
+        self.neighbours: dict[int, AgentState] = {}
+        self.neighbour_seen_wall: dict[int, float] = {}
+        self.sensor: SensorCache | None = None
+        self.query_pending_since: float | None = None
+        self.pos_m: np.ndarray | None = None
+        self.vel_m_s = np.zeros(3)
+        self.sim_time_s = 0.0
+        self.position_wall = -math.inf
+        self.last_heartbeat_sent = -math.inf
+        self.last_interval_request = -math.inf
+        self.setpoint: np.ndarray | None = None
+        self.hold_setpoint: np.ndarray | None = None
+        self.status = "no-mission"
+        self.reason = ""
+        self.weights: dict[int, float] = {}
+        self.zone_count = 0
+        self.zone_state = ""
+        self.stats = BridgeStats()
+        self._last_inputs: tuple[np.ndarray, SensorCache | None] | None = None
+        self._latency_ms: float | None = None
+
+    # ------------------------------------------------------------------------- mission
+
+    def set_mission(self, mission: Mission) -> None:
+        """Take a mission (or a new version, or a new phase of the same one)."""
+        spec = mission.agents.get(self.agent_id)
+        if spec is None:
+            log.warning(
+                "agent %d: mission %s v%d has no agent %d; waiting",
+                self.agent_id,
+                mission.fleet,
+                mission.version,
+                self.agent_id,
+            )
+            return
+        new_geometry = self.mission is None or mission.version != self.mission.version
+        entering_hold = mission.phase == "hold" and (self.mission is None or self.mission.phase != "hold")
+        self.mission = mission
+        self.spec = spec
+        if spec.system_id:
+            self.vehicle_sysid = spec.system_id
+        self._last_inputs = None
+        if new_geometry:
+            log.info(
+                "agent %d: mission %s v%d (%s)", self.agent_id, mission.fleet, mission.version, spec.role
+            )
+            self.sensor = None
+            self.neighbours = {j: s for j, s in self.neighbours.items() if j in spec.in_neighbours}
+            if spec.role == "follower":
+                self.law = FollowerLaw(mission.dim, mission.epsilon, "osqp")
+        if entering_hold:
+            self.hold_setpoint = (
+                self.setpoint.copy()
+                if self.setpoint is not None
+                else (None if self.pos_m is None else self.pos_m.copy())
+            )
+
+    @property
+    def in_neighbours(self) -> tuple[int, ...]:
+        return self.spec.in_neighbours if self.spec is not None else ()
+
+    # ---------------------------------------------------------------------------- MAVLink
+
+    def service_link(self, now_wall: float) -> None:
+        """Read the vehicle's messages; keep the link alive (heartbeat, position rate)."""
+        for msg in self.link.receive():
+            kind = msg.get_type()
+            if msg.get_srcComponent() != 1:
+                continue
+            if self.vehicle_sysid is None and kind == "HEARTBEAT":
+                self.vehicle_sysid = msg.get_srcSystem()
+            if self.vehicle_sysid is not None and msg.get_srcSystem() != self.vehicle_sysid:
+                continue
+            if kind == "LOCAL_POSITION_NED":
+                pos = frames.ned_to_map_xyz(msg.x, msg.y, msg.z)
+                vel = frames.ned_to_map_xyz(msg.vx, msg.vy, msg.vz)
+                if all(math.isfinite(c) for c in pos + vel):
+                    self.pos_m, self.vel_m_s = np.array(pos), np.array(vel)
+                    self.sim_time_s = msg.time_boot_ms / 1000.0
+                    self.position_wall = now_wall
+        if now_wall - self.last_heartbeat_sent >= 1.0:
+            self.link.send(
+                M.MAVLink_heartbeat_message(
+                    M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3
+                )
+            )
+            self.last_heartbeat_sent = now_wall
+        if not self.link_ok(now_wall) and now_wall - self.last_interval_request >= 1.0:
+            self._request_position_rate()
+            self.last_interval_request = now_wall
+
+    def _request_position_rate(self) -> None:
+        rate = self.mission.setpoint_rate_hz if self.mission else 20.0
+        target = self.vehicle_sysid or 0
+        self.link.send(
+            M.MAVLink_command_long_message(
+                target,
+                1,
+                M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                1e6 / rate,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+
+    def link_ok(self, now_wall: float) -> bool:
+        return self.pos_m is not None and now_wall - self.position_wall <= LINK_TIMEOUT_S
+
+    # ----------------------------------------------------------------------------- Zenoh in
+
+    def on_neighbour(self, state: AgentState, now_wall: float) -> None:
+        if state.agent_id in self.in_neighbours:
+            self.neighbours[state.agent_id] = state
+            self.neighbour_seen_wall[state.agent_id] = now_wall
+
+    def on_sensor(self, query: ZoneQuery, answer: ZoneTargets) -> None:
+        dim = self.mission.dim if self.mission else 2
+        self.sensor = SensorCache(
+            query.zone, query.margin_m, answer.positions[:, :dim], answer.intensity, answer.regenerated
+        )
+        self.query_pending_since = None
+
+    # -------------------------------------------------------------------------------- tick
+
+    def own_state(self, now_wall: float) -> AgentState | None:
+        """The state to publish this tick (None before the vehicle's first position)."""
+        if self.pos_m is None:
+            return None
+        status = self.status
+        if not self.link_ok(now_wall):
+            status = "link-lost"
+        version = self.mission.version if self.mission else 0
+        return AgentState(
+            self.agent_id, version, self.sim_time_s, now_wall, tuple(self.pos_m), tuple(self.vel_m_s), status
+        )
+
+    def neighbours_fresh(self, tick_wall: float) -> bool:
+        """Whether every in-neighbour has reported since this tick began."""
+        return all(self.neighbour_seen_wall.get(j, -math.inf) >= tick_wall - 1e-3 for j in self.in_neighbours)
+
+    def decide(self, now_wall: float) -> tuple[np.ndarray | None, ZoneQuery | None]:
+        """This tick's setpoint (None: send nothing) and a sensor query to send (or None)."""
+        mission = self.mission
+        if mission is None or self.spec is None:
+            self.status, self.reason = "no-mission", "waiting for a mission"
+            return None, None
+        if not self.link_ok(now_wall):
+            self.status, self.reason = "link-lost", "no position from the vehicle"
+            return None, None
+        phase = mission.phase
+        if phase in ("land", "rtl"):
+            self.status, self.reason = "stopped", f"fleet in {phase}"
+            self.setpoint = None
+            return None, None
+        if phase == "standby":
+            self.status, self.reason = "standby", "waiting for coverage to start"
+            return None, None
+        if phase == "hold":
+            self.status, self.reason = "hold", "operator hold"
+            if self.hold_setpoint is None:
+                self.hold_setpoint = self.pos_m.copy()
+            return self.hold_setpoint, None
+        if self.spec.role != "follower":
+            self.status, self.reason = "active", ""
+            self.setpoint = np.array(self.spec.target, dtype=float)
+            self.zone_state = "leader"
+            return self.setpoint, None
+        return self._follow(now_wall)
+
+    def _follow(self, now_wall: float) -> tuple[np.ndarray | None, ZoneQuery | None]:
+        mission = self.mission
+        stale_wall = mission.stale_after_s / mission.time_scale
+        missing = [
+            j
+            for j in self.in_neighbours
+            if j not in self.neighbours
+            or now_wall - self.neighbour_seen_wall.get(j, -math.inf) > stale_wall
+            or self.neighbours[j].status not in USABLE
+        ]
+        if missing:
+            # a stale or vanished neighbour: hold the last safe setpoint, report, resume later
+            if self.status != "hold":
+                self.stats.stale_events += 1
+            self.status, self.reason = "hold", f"neighbour {missing[0]} stale"
+            if self.setpoint is None:
+                self.setpoint = self.pos_m.copy()
+            return self.setpoint, None
+        nbr = np.array([self.neighbours[j].pos_m for j in self.in_neighbours])
+        last = self._last_inputs
+        if last is not None and last[1] is self.sensor and np.abs(nbr - last[0]).max() <= REUSE_TOL_M:
+            # the same inputs (to the vehicles' noise floor) give the same decision: reuse it
+            self.status, self.reason = "active", ""
+            self._latency_ms = (
+                now_wall - max(self.neighbours[j].wall_time_s for j in self.in_neighbours)
+            ) * 1e3
+            return self.setpoint, None
+        dim = mission.dim
+        zone = nbr[:, :dim]
+        query = None
+        points = np.zeros((0, dim))
+        intensity = np.zeros(0)
+        diameter = float(np.ptp(zone, axis=0).max())
+        tol = max(0.02, 0.002 * diameter)
+        cache = self.sensor
+        if cache is not None and cache.covers(zone, tol):
+            points, intensity = cache.points, cache.intensity
+        else:
+            query = ZoneQuery(zone, mission.sensor_margin_m)
+            if cache is not None and not cache.regenerated:
+                points, intensity = cache.points, cache.intensity
+        decision = self.law.decide(nbr, points, intensity, None, self.pos_m)
+        if decision.state == 3 and query is None:  # STATE_EMPTY: no target inside; ask for this zone exactly
+            query = ZoneQuery(zone, 0.0)
+        self.stats.decisions += 1
+        self.status, self.reason = "active", ""
+        self.weights = {j: float(w) for j, w in zip(self.in_neighbours, decision.weights, strict=True)}
+        self.zone_count = decision.zone_count
+        self.zone_state = STATE_NAMES.get(decision.state, str(decision.state))
+        self.setpoint = decision.setpoint
+        self._last_inputs = (nbr, self.sensor) if query is None else None
+        newest = max(self.neighbours[j].wall_time_s for j in self.in_neighbours)
+        self._latency_ms = (now_wall - newest) * 1e3
+        if (
+            query is not None
+            and self.query_pending_since is not None
+            and now_wall - self.query_pending_since < 0.5
+        ):
+            query = None  # one query in flight at a time
+        if query is not None:
+            self.query_pending_since = now_wall
+            self.stats.queries += 1
+        return self.setpoint, query
+
+    def send_setpoint(self, setpoint: np.ndarray, now_wall: float) -> None:
+        ned = frames.map_to_ned_xyz(*setpoint)
+        boot_ms = int(self.sim_time_s * 1000) & 0xFFFFFFFF
+        self.link.send(
+            M.MAVLink_set_position_target_local_ned_message(
+                boot_ms,
+                self.vehicle_sysid or 0,
+                1,
+                M.MAV_FRAME_LOCAL_NED,
+                POSITION_MASK,
+                float(ned[0]),
+                float(ned[1]),
+                float(ned[2]),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+        self.stats.setpoints += 1
+        if self.status == "active" and self.spec is not None and self.spec.role == "follower":
+            lat = self._latency_ms
+            if lat is not None:
+                self.stats.latency_ms.append((time.time() - now_wall) * 1e3 + lat)
+                if len(self.stats.latency_ms) > 20000:
+                    del self.stats.latency_ms[:10000]
+
+    def coverage(self, setpoint: np.ndarray) -> Coverage:
+        lat = self.stats.latency_ms[-1] if self.stats.latency_ms else 0.0
+        return Coverage(
+            self.agent_id,
+            self.sim_time_s,
+            dict(self.weights),
+            self.zone_count,
+            self.zone_state,
+            tuple(setpoint),
+            self.status,
+            lat,
+        )
+
+    def close(self) -> None:
+        self.link.close()

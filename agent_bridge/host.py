@@ -1,0 +1,242 @@
+"""Hosts one or more bridges in one process: the Zenoh session, the mission, the neighbours'
+states, the sensor, and the tick that all bridges of the fleet keep in phase.
+
+Every tick (``1 / (setpoint_rate_hz * time_scale)`` wall seconds, aligned to the wall clock so
+that bridges on every host tick together) each bridge publishes its state; a few milliseconds
+later, once its in-neighbours' states of this tick have arrived (or at the tick's deadline), it
+decides and sends its setpoint, so a setpoint is built from states a few milliseconds old.
+
+Zenoh delivers into ring channels that this one thread drains (no Python callbacks on zenoh's
+threads, no GIL hand-offs); MAVLink datagrams wait in their sockets. Between ticks the process
+sleeps.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+
+import zenoh
+
+from agent_bridge.bridge import Bridge
+from fleet import keys
+from fleet.codecs import AgentState, CodecError, Mission, ZoneQuery, ZoneTargets
+
+log = logging.getLogger(__name__)
+
+#: After the tick, first look for the neighbours' states this much later (wall seconds) ...
+FIRST_LOOK_S = 0.003
+#: ... then every POLL_S, until the deadline: this share of the period, at most DEADLINE_MAX_S.
+POLL_S = 0.002
+DEADLINE_SHARE = 0.4
+DEADLINE_MAX_S = 0.02
+#: How often to ask for the mission while none has come.
+MISSION_RETRY_S = 1.0
+#: Coverage reports every this many ticks (states go every tick).
+COVERAGE_EVERY = 4
+#: Samples a neighbour's ring channel keeps (only the newest matters).
+RING = 4
+
+
+class BridgeHost:
+    """The loop that runs bridges.
+
+    Args:
+        session: an open Zenoh session (client of the fleet's router).
+        bridges: the bridges to host (each with its own MAVLink link).
+        fleet_name: the fleet to follow; None takes the first mission that names the agents.
+    """
+
+    def __init__(self, session: zenoh.Session, bridges: list[Bridge], fleet_name: str | None = None) -> None:
+        self.session = session
+        self.bridges = {b.agent_id: b for b in bridges}
+        self.fleet_name = fleet_name
+        self.stop_event = threading.Event()
+        self.rejected = 0
+        self.mission: Mission | None = None
+        self._subscribers: dict[int, zenoh.Subscriber] = {}
+        self._publishers: dict[tuple[str, int], zenoh.Publisher] = {}
+        self._tokens: dict[int, object] = {}
+        self._queries: list[tuple[int | None, ZoneQuery | None, object]] = []
+        mission_key = keys.mission(fleet_name) if fleet_name else f"{keys.PREFIX}/*/mission"
+        self._mission_key = mission_key
+        self._mission_sub = session.declare_subscriber(mission_key, zenoh.handlers.FifoChannel(64))
+        self._last_mission_ask = -math.inf
+        self._tick_count = 0
+
+    # ------------------------------------------------------------------------ Zenoh input
+
+    def _take_in(self) -> None:
+        """Everything the channels hold: missions, neighbours' states, sensor answers."""
+        while (sample := self._mission_sub.try_recv()) is not None:
+            self._guard("mission", self._mission_payload, sample.payload.to_bytes())
+        now = time.time()
+        for agent_id, sub in self._subscribers.items():
+            newest = None
+            while (sample := sub.try_recv()) is not None:
+                newest = sample
+            if newest is not None:
+                self._guard("state", self._state_payload, newest.payload.to_bytes(), agent_id, now)
+        still = []
+        for agent_id, query, replies in self._queries:
+            try:
+                while (reply := replies.try_recv()) is not None:
+                    if reply.ok is None:
+                        continue
+                    payload = reply.ok.payload.to_bytes()
+                    if agent_id is None:
+                        self._guard("mission", self._mission_payload, payload)
+                    else:
+                        self._guard("sensor", self._sensor_payload, payload, agent_id, query)
+                still.append((agent_id, query, replies))
+            except zenoh.ZError:  # the query is over (answered or timed out)
+                if agent_id is not None:
+                    self.bridges[agent_id].query_pending_since = None
+        self._queries = still
+
+    def _guard(self, kind: str, handle, *args) -> None:
+        """Handle one payload; a malformed or hostile one is counted, never raised."""
+        try:
+            handle(*args)
+        except CodecError as exc:
+            self.rejected += 1
+            if self.rejected <= 10 or self.rejected % 1000 == 0:
+                log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
+
+    def _mission_payload(self, payload: bytes) -> None:
+        self._take_mission(Mission.decode(payload))
+
+    def _state_payload(self, payload: bytes, agent_id: int, now: float) -> None:
+        self._neighbour(AgentState.decode(payload, expected_id=agent_id), now)
+
+    def _sensor_payload(self, payload: bytes, agent_id: int, query: ZoneQuery) -> None:
+        self.bridges[agent_id].on_sensor(query, ZoneTargets.decode(payload))
+
+    def _neighbour(self, state: AgentState, now: float) -> None:
+        for b in self.bridges.values():
+            b.on_neighbour(state, now)
+
+    def _take_mission(self, mission: Mission) -> None:
+        if self.fleet_name is not None and mission.fleet != self.fleet_name:
+            return
+        if not any(a in mission.agents for a in self.bridges):
+            return
+        old = self.mission
+        if (
+            old is not None
+            and old.fleet == mission.fleet
+            and (mission.version, mission.phase) == (old.version, old.phase)
+        ):
+            return
+        if old is not None and old.fleet == mission.fleet and mission.version < old.version:
+            return  # an older version arriving late
+        self.mission = mission
+        self.fleet_name = mission.fleet
+        log.info("mission %s v%d phase %s", mission.fleet, mission.version, mission.phase)
+        for b in self.bridges.values():
+            b.set_mission(mission)
+        self._declare(mission)
+
+    def _declare(self, mission: Mission) -> None:
+        """Subscribe to exactly the in-neighbours' states; publishers and liveliness tokens."""
+        wanted = {j for b in self.bridges.values() for j in b.in_neighbours}
+        for j in list(self._subscribers):
+            if j not in wanted:
+                self._subscribers.pop(j).undeclare()
+        for j in wanted - set(self._subscribers):
+            self._subscribers[j] = self.session.declare_subscriber(
+                keys.agent_state(mission.fleet, j), zenoh.handlers.RingChannel(RING)
+            )
+        for b in self.bridges.values():
+            if b.agent_id in mission.agents and b.agent_id not in self._tokens:
+                self._tokens[b.agent_id] = self.session.liveliness().declare_token(
+                    keys.alive(mission.fleet, "bridge", str(b.agent_id))
+                )
+                self._publishers[("state", b.agent_id)] = self.session.declare_publisher(
+                    keys.agent_state(mission.fleet, b.agent_id),
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    express=True,
+                )
+                self._publishers[("coverage", b.agent_id)] = self.session.declare_publisher(
+                    keys.agent_coverage(mission.fleet, b.agent_id),
+                    congestion_control=zenoh.CongestionControl.DROP,
+                )
+
+    def _ask_mission(self, now: float) -> None:
+        if self.mission is None and now - self._last_mission_ask >= MISSION_RETRY_S:
+            self._last_mission_ask = now
+            self._queries.append(
+                (None, None, self.session.get(self._mission_key, zenoh.handlers.FifoChannel(8), timeout=1.0))
+            )
+
+    # ------------------------------------------------------------------------------- tick
+
+    def _sleep_until(self, wall: float) -> bool:
+        """Sleep until ``wall``; True if stopped meanwhile."""
+        return self.stop_event.wait(max(0.0, wall - time.time()))
+
+    def run(self) -> None:
+        """Tick until stopped."""
+        while not self.stop_event.is_set():
+            mission = self.mission
+            rate = mission.setpoint_rate_hz * mission.time_scale if mission else 20.0
+            period = 1.0 / rate
+            tick = math.floor(time.time() / period + 1.0) * period
+            if self._sleep_until(tick):
+                break
+            self._tick_count += 1
+            now = time.time()
+            self._take_in()
+            self._ask_mission(now)
+            for b in self.bridges.values():
+                b.service_link(now)
+                state = b.own_state(now)
+                pub = self._publishers.get(("state", b.agent_id))
+                if state is not None and pub is not None:
+                    pub.put(state.encode())
+            deadline = tick + min(DEADLINE_SHARE * period, DEADLINE_MAX_S)
+            pending = set(self.bridges)
+            look = tick + FIRST_LOOK_S
+            while pending:
+                if self._sleep_until(min(look, deadline)):
+                    return
+                self._take_in()
+                now = time.time()
+                for agent_id in list(pending):
+                    b = self.bridges[agent_id]
+                    if (
+                        now >= deadline
+                        or b.spec is None
+                        or b.spec.role != "follower"
+                        or b.neighbours_fresh(tick)
+                    ):
+                        self._decide(b, now)
+                        pending.discard(agent_id)
+                look = now + POLL_S
+
+    def _decide(self, b: Bridge, now: float) -> None:
+        setpoint, query = b.decide(now)
+        if setpoint is not None:
+            b.send_setpoint(setpoint, now)
+            pub = self._publishers.get(("coverage", b.agent_id))
+            if pub is not None and (self._tick_count % COVERAGE_EVERY == b.agent_id % COVERAGE_EVERY):
+                pub.put(b.coverage(setpoint).encode())
+        if query is not None and self.mission is not None:
+            replies = self.session.get(
+                keys.world_targets(self.mission.fleet),
+                zenoh.handlers.FifoChannel(4),
+                payload=query.encode(),
+                timeout=2.0,
+            )
+            self._queries.append((b.agent_id, query, replies))
+
+    def close(self) -> None:
+        for token in self._tokens.values():
+            try:
+                token.undeclare()
+            except Exception:
+                pass
+        for b in self.bridges.values():
+            b.close()

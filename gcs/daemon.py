@@ -1,0 +1,509 @@
+"""The ground-station daemon (``gcs run``): publishes the mission, brings the fleet up in
+stages, supervises it, detects convergence, obeys operator commands and lands it on request.
+
+One thread runs everything: a selector over the vehicles' MAVLink links and a wake pipe that
+Zenoh's callbacks write to after queueing their samples.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import math
+import os
+import selectors
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from covernet import metrics
+from covernet.planning import Plan, plan
+from covernet.targets import Targets
+from fleet import keys
+from fleet.codecs import AgentSpec, AgentState, CodecError, Coverage, Mission
+from fleet.fleetfile import Fleet
+from gcs.vehicles import GUIDED, IN_AIR, LAND, RTL, TAKEOFF, VehicleLinks
+
+log = logging.getLogger(__name__)
+
+#: Snapshots of the fleet's positions for the flight metrics, per simulated second.
+SNAPSHOT_RATE_HZ = 20.0
+#: Converged: every agent within this of its setpoint, setpoints moving less than SETTLE_SPEED.
+SETTLE_ERROR_M = 0.1
+SETTLE_SPEED_M_S = 0.05
+SETTLE_FOR_S = 2.0
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    timeout_s: float
+
+
+STAGES = (
+    Stage("links", 120.0),
+    Stage("guided", 20.0),
+    Stage("arm", 20.0),
+    Stage("takeoff", 60.0),
+    Stage("coverage", 20.0),
+)
+
+
+@dataclass
+class FlightRecord:
+    """Fleet snapshots over the flight (simulated time), for the metrics."""
+
+    t_s: list[float] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)
+    setpoints: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, t_s: float, pos: np.ndarray, setpoints: np.ndarray) -> None:
+        self.t_s.append(t_s)
+        self.positions.append(pos.copy())
+        self.setpoints.append(setpoints.copy())
+
+
+class GroundStation:
+    """The fleet's ground station.
+
+    Args:
+        fleet: the fleet file.
+        session: a Zenoh client session.
+        targets: the world's targets (for the plan the flight is judged against).
+        time_scale: the sitl's speed factor (simulated seconds per wall second).
+        bring_up: fly the fleet up (links, GUIDED, arm, takeoff, coverage); False picks up a
+            fleet that is already flying (a restarted gcs) without re-arming it.
+    """
+
+    def __init__(
+        self,
+        fleet: Fleet,
+        session: zenoh.Session,
+        targets: Targets,
+        time_scale: float = 1.0,
+        bring_up: bool = True,
+    ) -> None:
+        self.fleet = fleet
+        self.session = session
+        self.targets = targets
+        self.time_scale = time_scale
+        self.bring_up = bring_up
+        m = fleet.mission
+        self.plan: Plan = plan(
+            fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
+        )
+        self.mission = self._mission(version=1, phase="standby")
+        self.vehicles = VehicleLinks(fleet, position_rate_hz=SNAPSHOT_RATE_HZ)
+        self.stop_event = threading.Event()
+        self.inbox: collections.deque = collections.deque(maxlen=200_000)
+        self.states: dict[int, AgentState] = {}
+        self.coverage: dict[int, Coverage] = {}
+        self.alive_bridges: set[int] = set()
+        self.events: list[dict] = []
+        self.rejected = 0
+        self.stage_index = 0
+        self.stage_started = time.time()
+        self.stage_failed: str | None = None
+        self.coverage_start_sim_s: float | None = None
+        self.converged_sim_s: float | None = None
+        self.record = FlightRecord()
+        self._settled_since: float | None = None
+        self._last_snapshot_sim = -math.inf
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self._wake_r, selectors.EVENT_READ, None)
+        for fd, k in self.vehicles.filenos():
+            self.selector.register(fd, selectors.EVENT_READ, k)
+        name = fleet.name
+        self._mission_pub = session.declare_publisher(
+            keys.mission(name), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._mission_q = session.declare_queryable(keys.mission(name), self._on_mission_query)
+        self._status_q = session.declare_queryable(keys.gcs_status(name), self._on_status_query)
+        self._cmd_q = session.declare_queryable(f"{keys.fleet_root(name)}/cmd/*", self._on_command)
+        self._state_sub = session.declare_subscriber(
+            keys.all_agent_states(name), lambda s: self._queue("state", s)
+        )
+        self._cov_sub = session.declare_subscriber(
+            keys.all_agent_coverage(name), lambda s: self._queue("coverage", s)
+        )
+        self._alive_sub = session.liveliness().declare_subscriber(
+            keys.alive(name, "bridge", "*"), lambda s: self._queue("alive", s), history=True
+        )
+        self._token = session.liveliness().declare_token(keys.alive(name, "gcs"))
+        if not bring_up:
+            self.stage_index = len(STAGES)
+            self.mission = self.mission.with_phase("coverage")
+        self.publish_mission()
+
+    # ------------------------------------------------------------------------------ mission
+
+    def _mission(self, version: int, phase: str) -> Mission:
+        f = self.fleet
+        net = f.network
+        agents: dict[int, AgentSpec] = {}
+        for agent in range(1, net.n_agents + 1):
+            role = net.role(agent)
+            sysid = f.vehicle(agent).system_id
+            if role == "follower":
+                agents[agent] = AgentSpec(agent, role, net.neighbours_of(agent), None, sysid)
+            else:
+                target = tuple(float(c) for c in net.leader_positions[agent - 1])
+                agents[agent] = AgentSpec(agent, role, (), target, sysid)
+        m = f.mission
+        return Mission(
+            fleet=f.name,
+            version=version,
+            phase=phase,
+            dim=m.dim,
+            altitude_m=m.altitude_m,
+            epsilon=m.epsilon,
+            setpoint_rate_hz=m.setpoint_rate_hz,
+            time_scale=self.time_scale,
+            sensor_margin_m=5.0,
+            stale_after_s=0.5,
+            agents=agents,
+        )
+
+    def publish_mission(self) -> None:
+        self._mission_pub.put(self.mission.encode())
+
+    def set_phase(self, phase: str, why: str) -> None:
+        if self.mission.phase != phase:
+            self.mission = self.mission.with_phase(phase)
+            self.event("phase", f"{phase}: {why}")
+            self.publish_mission()
+
+    def update_mission(self, fleet: Fleet) -> None:
+        """A new geometry (or targets) mid-flight: a new mission version, same phase."""
+        self.fleet = fleet
+        m = fleet.mission
+        self.plan = plan(
+            fleet.network, self.targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
+        )
+        self.mission = self._mission(self.mission.version + 1, self.mission.phase)
+        self.converged_sim_s = None
+        self._settled_since = None
+        self.event("mission", f"version {self.mission.version}")
+        self.publish_mission()
+
+    # ---------------------------------------------------------------- zenoh callbacks (threads)
+
+    def _queue(self, kind: str, item) -> None:
+        self.inbox.append((kind, item))
+        try:
+            os.write(self._wake_w, b"\0")
+        except BlockingIOError:
+            pass
+
+    def _on_mission_query(self, query) -> None:
+        query.reply(keys.mission(self.fleet.name), self.mission.encode())
+
+    def _on_status_query(self, query) -> None:
+        query.reply(keys.gcs_status(self.fleet.name), json.dumps(self.status()).encode())
+
+    def _on_command(self, query) -> None:
+        verb = str(query.key_expr).rsplit("/", 1)[-1]
+        done = threading.Event()
+        result: dict = {}
+        self._queue("command", (verb, done, result))
+        done.wait(5.0)
+        query.reply(
+            query.key_expr, json.dumps(result or {"ok": False, "error": "the gcs did not answer"}).encode()
+        )
+
+    # ------------------------------------------------------------------------- loop thread
+
+    def _drain(self) -> None:
+        try:
+            while os.read(self._wake_r, 4096):
+                pass
+        except BlockingIOError:
+            pass
+        while self.inbox:
+            kind, item = self.inbox.popleft()
+            try:
+                if kind == "state":
+                    agent = keys.agent_id_of(str(item.key_expr))
+                    state = AgentState.decode(item.payload.to_bytes(), expected_id=agent)
+                    self.states[state.agent_id] = state
+                elif kind == "coverage":
+                    cov = Coverage.decode(item.payload.to_bytes())
+                    self.coverage[cov.agent_id] = cov
+                elif kind == "alive":
+                    agent = str(item.key_expr).rsplit("/", 1)[-1]
+                    if agent.isdigit():
+                        if item.kind == zenoh.SampleKind.PUT:
+                            self.alive_bridges.add(int(agent))
+                        else:
+                            self.alive_bridges.discard(int(agent))
+                            self.event("bridge", f"bridge {agent} vanished")
+                elif kind == "command":
+                    verb, done, result = item
+                    result.update(self.command(verb))
+                    done.set()
+            except CodecError as exc:
+                self.rejected += 1
+                if self.rejected <= 10 or self.rejected % 1000 == 0:
+                    log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
+        for agent, text in self.vehicles.events:
+            self.event("vehicle", f"{agent}: {text}")
+        self.vehicles.events.clear()
+
+    def event(self, kind: str, text: str) -> None:
+        sim = self.sim_time_s()
+        self.events.append({"t_s": round(sim, 3), "wall": time.time(), "kind": kind, "text": text})
+        log.info("%s: %s", kind, text)
+
+    def command(self, verb: str) -> dict:
+        """An operator command: hold, resume, land, rtl (start starts a stalled bring-up)."""
+        if verb == "hold":
+            self.set_phase("hold", "operator")
+        elif verb == "resume":
+            self.set_phase("coverage", "operator")
+        elif verb == "land":
+            self.land_all("operator")
+        elif verb == "rtl":
+            self.set_phase("rtl", "operator")
+            for k in range(len(self.vehicles.views)):
+                self.vehicles.set_mode(k, RTL)
+        elif verb == "start":
+            if self.stage_index < len(STAGES):
+                return {"ok": False, "error": f"the fleet is still in stage {STAGES[self.stage_index].name}"}
+            self.set_phase("coverage", "operator")
+        else:
+            return {"ok": False, "error": f"unknown command {verb!r}"}
+        return {"ok": True, "phase": self.mission.phase}
+
+    def land_all(self, why: str) -> None:
+        self.set_phase("land", why)
+        for k in range(len(self.vehicles.views)):
+            self.vehicles.set_mode(k, LAND)
+
+    def sim_time_s(self) -> float:
+        times = [v.sim_time_s for v in self.vehicles.views if v.pos_m is not None]
+        return max(times) if times else 0.0
+
+    def step(self, timeout_s: float = 0.02) -> None:
+        """One round: serve I/O, advance the bring-up, supervise."""
+        for key, _ in self.selector.select(timeout_s):
+            if key.data is None:
+                self._drain()
+            else:
+                self.vehicles.service(key.data, time.time())
+        self._drain()
+        now = time.time()
+        self.vehicles.keepalive(now)
+        if (
+            self.stage_index < len(STAGES)
+            and self.stage_failed is None
+            and self.mission.phase not in ("land", "rtl")
+        ):
+            self._advance(now)
+        self._supervise()
+
+    # ------------------------------------------------------------------------- bring-up
+
+    def _advance(self, now: float) -> None:
+        stage = STAGES[self.stage_index]
+        views = self.vehicles.views
+        alt = self.fleet.mission.altitude_m
+        if stage.name == "links":
+            late = [v.agent_id for v in views if not v.alive(now) or v.pos_m is None]
+            late += [
+                a for a in range(1, len(views) + 1) if a not in self.alive_bridges or a not in self.states
+            ]
+        elif stage.name == "guided":
+            late = [v.agent_id for v in views if v.mode != GUIDED]
+            self._resend(late, lambda k: self.vehicles.set_mode(k, GUIDED), now)
+        elif stage.name == "arm":
+            late = [v.agent_id for v in views if not v.armed]
+            self._resend(late, self.vehicles.arm, now)
+        elif stage.name == "takeoff":
+            late = [v.agent_id for v in views if v.pos_m is None or abs(v.pos_m[2] - alt) > 0.3]
+            climbing = {
+                v.agent_id
+                for v in views
+                if v.landed_state in (TAKEOFF, IN_AIR) or (v.pos_m is not None and v.pos_m[2] > 0.2)
+            }
+            self._resend([a for a in late if a not in climbing], lambda k: self.vehicles.takeoff(k, alt), now)
+        else:  # coverage
+            self.set_phase("coverage", "fleet at mission altitude")
+            if self.coverage_start_sim_s is None:
+                self.coverage_start_sim_s = self.sim_time_s()
+            late = [
+                a
+                for a in range(1, len(views) + 1)
+                if self.states.get(a) is None or self.states[a].status != "active"
+            ]
+        if not late:
+            self.event("stage", f"{stage.name} done in {now - self.stage_started:.1f} s")
+            self.stage_index += 1
+            self.stage_started = now
+            self._resent_at = -math.inf
+            return
+        if now - self.stage_started > stage.timeout_s:
+            self.stage_failed = (
+                f"stage {stage.name} timed out after {stage.timeout_s:.0f} s; late: {_ids(late)}"
+            )
+            self.event("stage", self.stage_failed)
+
+    def _resend(self, late: list[int], send, now: float) -> None:
+        if now - getattr(self, "_resent_at", -math.inf) < 1.0:
+            return
+        self._resent_at = now
+        for agent in late:
+            send(agent - 1)
+
+    @property
+    def flying(self) -> bool:
+        return self.stage_index >= len(STAGES)
+
+    # ------------------------------------------------------------------------ supervision
+
+    def setpoints(self) -> np.ndarray:
+        n = len(self.vehicles.views)
+        out = np.full((n, 3), math.nan)
+        for agent, cov in self.coverage.items():
+            if 1 <= agent <= n:
+                out[agent - 1] = cov.setpoint_m
+        return out
+
+    def _supervise(self) -> None:
+        sim = self.sim_time_s()
+        if self.coverage_start_sim_s is None or sim - self._last_snapshot_sim < 1.0 / SNAPSHOT_RATE_HZ:
+            return
+        self._last_snapshot_sim = sim
+        pos = self.vehicles.positions()
+        sp = self.setpoints()
+        self.record.add(sim - self.coverage_start_sim_s, pos, sp)
+        if self.mission.phase != "coverage" or np.isnan(pos).any() or np.isnan(sp).any():
+            self._settled_since = None
+            return
+        err = np.linalg.norm(pos - sp, axis=1).max()
+        if len(self.record.setpoints) >= 2:
+            moved = (
+                np.linalg.norm(self.record.setpoints[-1] - self.record.setpoints[-2], axis=1).max()
+                * SNAPSHOT_RATE_HZ
+            )
+        else:
+            moved = math.inf
+        if err < SETTLE_ERROR_M and moved < SETTLE_SPEED_M_S:
+            if self._settled_since is None:
+                self._settled_since = sim
+            if self.converged_sim_s is None and sim - self._settled_since >= SETTLE_FOR_S:
+                self.converged_sim_s = self._settled_since - self.coverage_start_sim_s
+                plan_err = np.linalg.norm(pos - self.plan.desired_positions, axis=1).max()
+                self.event(
+                    "converged",
+                    f"at {self.converged_sim_s:.2f} s after coverage start; worst error to the plan {plan_err:.3f} m",
+                )
+        else:
+            self._settled_since = None
+
+    def status(self) -> dict:
+        """The live fleet table (the ``gcs/status`` answer)."""
+        now = time.time()
+        stage = STAGES[self.stage_index].name if self.stage_index < len(STAGES) else "flying"
+        rows = []
+        for view in self.vehicles.views:
+            a = view.agent_id
+            st = self.states.get(a)
+            cov = self.coverage.get(a)
+            pos = view.pos_m
+            desired = self.plan.desired_positions[a - 1]
+            sp = np.array(cov.setpoint_m) if cov is not None else None
+            rows.append(
+                {
+                    "id": a,
+                    "role": self.fleet.network.role(a),
+                    "link": "ok" if view.alive(now) else "lost",
+                    "link_rate_hz": round(view.rate_hz(now), 1),
+                    "mode": view.mode,
+                    "armed": view.armed,
+                    "bridge": st.status
+                    if st is not None
+                    else ("alive" if a in self.alive_bridges else "absent"),
+                    "pos": None if pos is None else [round(float(c), 3) for c in pos],
+                    "to_setpoint_m": None
+                    if pos is None or sp is None
+                    else round(float(np.linalg.norm(pos - sp)), 3),
+                    "to_plan_m": None if pos is None else round(float(np.linalg.norm(pos - desired)), 3),
+                    "zone": None if cov is None else f"{cov.zone_state}:{cov.zone_count}",
+                    "battery_pct": view.battery_pct,
+                }
+            )
+        return {
+            "fleet": self.fleet.name,
+            "mission_version": self.mission.version,
+            "phase": self.mission.phase,
+            "stage": stage,
+            "stage_failed": self.stage_failed,
+            "sim_time_s": round(self.sim_time_s(), 3),
+            "coverage_time_s": None
+            if self.coverage_start_sim_s is None
+            else round(self.sim_time_s() - self.coverage_start_sim_s, 3),
+            "converged_s": self.converged_sim_s,
+            "rejected_payloads": self.rejected,
+            "agents": rows,
+            "events": self.events[-20:],
+        }
+
+    def flight_metrics(self) -> dict:
+        """The flight against the plan, counted from coverage start."""
+        rec = self.record
+        if not rec.t_s:
+            return {}
+        t = np.array(rec.t_s)
+        pos = np.array(rec.positions)
+        ok = ~np.isnan(pos).any(axis=(1, 2))
+        t, pos = t[ok], pos[ok]
+        err = metrics.max_error(pos, self.plan.desired_positions)
+        sep = metrics.min_separation(t, pos)
+        final = pos[-1]
+        dim = self.fleet.mission.dim
+        return {
+            "duration_s": round(float(t[-1]), 3),
+            "converged_0p5_s": metrics.settle_time(t, err, 0.5),
+            "converged_0p1_s": metrics.settle_time(t, err, 0.1),
+            "settled_s": self.converged_sim_s,
+            "final_max_error_m": round(float(err[-1]), 6),
+            "min_separation_m": round(float(sep.distance_m), 6),
+            "min_separation": {"t_s": sep.t_s, "agents": [sep.agent_a, sep.agent_b]},
+            "locational_cost": round(
+                metrics.locational_cost(
+                    final[:, :dim], self.targets.positions[:, :dim], self.targets.intensity
+                ),
+                6,
+            ),
+        }
+
+    def close(self) -> None:
+        for entity in (
+            self._mission_q,
+            self._status_q,
+            self._cmd_q,
+            self._state_sub,
+            self._cov_sub,
+            self._alive_sub,
+            self._token,
+        ):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self.vehicles.close()
+        self.selector.close()
+        os.close(self._wake_r)
+        os.close(self._wake_w)
+
+
+def _ids(ids: list[int]) -> str:
+    ids = sorted(set(ids))
+    return ", ".join(map(str, ids[:12])) + (f" and {len(ids) - 12} more" if len(ids) > 12 else "")

@@ -1,0 +1,500 @@
+"""``gcs router``, ``gcs run``, ``gcs up``, ``gcs status`` and ``gcs cmd``: the live fleet."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from covernet.targets import write_csv
+from fleet import keys
+from fleet.fleetfile import Fleet, load
+from fleet.zsession import ZenohUnavailableError, open_client, router_config
+from gcs import report
+from gcs.daemon import GroundStation
+
+log = logging.getLogger(__name__)
+
+
+# -------------------------------------------------------------------------------- router
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    fleet = load(args.fleet)
+    listen = args.listen or fleet.zenoh.router
+    config = args.config
+    conf = router_config([listen], config)
+    stop = threading.Event()
+    _on_signals(stop.set)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        print(f"gcs router: error: cannot listen on {listen}: {exc}", file=sys.stderr)
+        return 1
+    log.info(
+        "Zenoh router for fleet %s listening on %s%s",
+        fleet.name,
+        listen,
+        f" (config {config})" if config else "",
+    )
+    try:
+        while not stop.wait(1.0):
+            pass
+    finally:
+        session.close()
+    return 0
+
+
+# ----------------------------------------------------------------------------------- run
+
+
+def _on_signals(handler) -> None:
+    def on_signal(signum, _frame) -> None:
+        log.info("%s", signal.Signals(signum).name)
+        handler()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+
+def _print_status(gs: GroundStation) -> None:
+    s = gs.status()
+    rows = s["agents"]
+    active = sum(1 for r in rows if r["bridge"] == "active")
+    errs = [r["to_plan_m"] for r in rows if r["to_plan_m"] is not None]
+    print(
+        f"[{s['sim_time_s']:8.1f} s] stage {s['stage']:<9} phase {s['phase']:<8} "
+        f"links {sum(r['link'] == 'ok' for r in rows)}/{len(rows)} bridges active {active}/{len(rows)} "
+        f"worst to plan {max(errs) if errs else float('nan'):7.2f} m"
+        + (f"  converged at {s['converged_s']:.2f} s" if s["converged_s"] is not None else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    fleet = load(args.fleet)
+    targets = fleet.targets(args.targets)
+    stop = threading.Event()
+    _on_signals(stop.set)
+    try:
+        session = open_client(fleet.zenoh.router, fleet.zenoh.config, args.zenoh_timeout_s, stop.is_set)
+    except ZenohUnavailableError as exc:
+        print(f"gcs run: error: {exc}", file=sys.stderr)
+        return 1
+    gs = GroundStation(fleet, session, targets, args.time_scale, bring_up=not args.no_bring_up)
+    last_print = 0.0
+    try:
+        while not stop.is_set():
+            gs.step()
+            if time.time() - last_print > 5.0:
+                last_print = time.time()
+                _print_status(gs)
+            if gs.stage_failed:
+                print(f"gcs run: {gs.stage_failed}; landing the fleet", file=sys.stderr)
+                break
+        return _land_and_close(gs, session, 0 if gs.stage_failed is None else 1)
+    except KeyboardInterrupt:
+        return _land_and_close(gs, session, 130)
+
+
+def _land_and_close(gs: GroundStation, session: zenoh.Session, code: int, timeout_s: float = 90.0) -> int:
+    """Land every vehicle (Ctrl-C, SIGTERM, a failed stage) and wait for them to disarm."""
+    gs.land_all("gcs stopping")
+    deadline = time.time() + timeout_s
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    while time.time() < deadline:
+        gs.step()
+        airborne = [v.agent_id for v in gs.vehicles.views if v.armed and v.alive(time.time())]
+        if not airborne:
+            break
+        if int(time.time()) % 5 == 0:
+            time.sleep(0.01)
+    airborne = [v.agent_id for v in gs.vehicles.views if v.armed and v.alive(time.time())]
+    if airborne:
+        print(
+            f"gcs: {len(airborne)} vehicle(s) still armed after {timeout_s:.0f} s: {airborne[:10]}",
+            file=sys.stderr,
+        )
+    gs.close()
+    session.close()
+    return code
+
+
+# ------------------------------------------------------------------------------- status, cmd
+
+
+def _client(args: argparse.Namespace) -> tuple[Fleet, zenoh.Session]:
+    fleet = load(args.fleet)
+    return fleet, open_client(fleet.zenoh.router, fleet.zenoh.config, args.zenoh_timeout_s)
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    fleet, session = _client(args)
+    try:
+        while True:
+            replies = [r for r in session.get(keys.gcs_status(fleet.name), timeout=3.0) if r.ok is not None]
+            if not replies:
+                print(f"gcs status: no gcs of fleet {fleet.name} answered", file=sys.stderr)
+                return 1
+            status = json.loads(replies[0].ok.payload.to_bytes())
+            if args.json:
+                print(json.dumps(status, indent=1))
+            else:
+                print(_status_table(status))
+            if not args.watch:
+                return 0
+            time.sleep(args.watch)
+            print("\033[2J\033[H", end="")
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        session.close()
+
+
+def _status_table(s: dict) -> str:
+    lines = [
+        f"fleet {s['fleet']}  mission v{s['mission_version']}  phase {s['phase']}  stage {s['stage']}  "
+        f"t {s['sim_time_s']:.1f} s  coverage {s['coverage_time_s']} s  converged {s['converged_s']}  "
+        f"rejected payloads {s['rejected_payloads']}",
+        f"{'id':>4} {'role':<8} {'link':<5} {'Hz':>5} {'mode':>4} {'arm':<3} {'bridge':<10} {'to sp m':>8} {'to plan m':>9} {'zone':<14} {'batt':>4}",
+    ]
+    for r in s["agents"]:
+        lines.append(
+            f"{r['id']:>4} {r['role']:<8} {r['link']:<5} {r['link_rate_hz']:>5.1f} {r['mode']:>4} {'yes' if r['armed'] else 'no':<3} "
+            f"{r['bridge']:<10} {_num(r['to_setpoint_m']):>8} {_num(r['to_plan_m']):>9} {r['zone']!s:<14} {r['battery_pct']:>4}"
+        )
+    for e in s["events"][-8:]:
+        lines.append(f"  [{e['t_s']:8.2f} s] {e['kind']}: {e['text']}")
+    return "\n".join(lines)
+
+
+def _num(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def cmd_cmd(args: argparse.Namespace) -> int:
+    fleet, session = _client(args)
+    try:
+        replies = [r for r in session.get(keys.command(fleet.name, args.verb), timeout=6.0)]
+        ok = [r for r in replies if r.ok is not None]
+        if not ok:
+            print(f"gcs cmd: no gcs of fleet {fleet.name} answered", file=sys.stderr)
+            return 1
+        answer = json.loads(ok[0].ok.payload.to_bytes())
+        if not answer.get("ok"):
+            print(f"gcs cmd {args.verb}: refused: {answer.get('error')}", file=sys.stderr)
+            return 1
+        print(f"gcs cmd {args.verb}: done, fleet phase {answer.get('phase')}")
+        return 0
+    finally:
+        session.close()
+
+
+# ------------------------------------------------------------------------------------ up
+
+
+class Children:
+    """The processes ``gcs up`` starts, stopped by PID on exit, error or Ctrl-C."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: list[tuple[str, str, subprocess.Popen]] = []
+
+    def start(self, kind: str, name: str, args: list[str]) -> subprocess.Popen:
+        log_file = (self.log_dir / f"{name}.log").open("wb")
+        proc = subprocess.Popen(
+            [sys.executable, *args], stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        log_file.close()
+        self.procs.append((kind, name, proc))
+        return proc
+
+    def resources(self) -> dict:
+        """CPU seconds and peak RSS per process kind, read from /proc before they stop."""
+        out: dict = {}
+        tick = os.sysconf("SC_CLK_TCK")
+        for kind, _, proc in self.procs:
+            try:
+                stat = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                cpu = (int(stat[11]) + int(stat[12])) / tick
+                status = Path(f"/proc/{proc.pid}/status").read_text()
+                rss_kb = int(
+                    next(line.split()[1] for line in status.splitlines() if line.startswith("VmHWM"))
+                )
+            except (OSError, StopIteration, ValueError):
+                continue
+            entry = out.setdefault(
+                kind, {"processes": 0, "cpu_s": 0.0, "peak_rss_mb_max": 0.0, "peak_rss_mb_total": 0.0}
+            )
+            entry["processes"] += 1
+            entry["cpu_s"] = round(entry["cpu_s"] + cpu, 2)
+            entry["peak_rss_mb_max"] = round(max(entry["peak_rss_mb_max"], rss_kb / 1024), 1)
+            entry["peak_rss_mb_total"] = round(entry["peak_rss_mb_total"] + rss_kb / 1024, 1)
+        return out
+
+    def dead(self) -> list[str]:
+        return [name for _, name, p in self.procs if p.poll() is not None]
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        for _, _, p in reversed(self.procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.time() + timeout_s
+        for _, _, p in self.procs:
+            try:
+                p.wait(max(0.1, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    fleet = load(args.fleet)
+    targets = fleet.targets(args.targets)
+    until = args.until
+    stop = threading.Event()
+    _on_signals(stop.set)
+    work = Path(tempfile.mkdtemp(prefix="covernet-up-"))
+    children = Children(work)
+    n = fleet.network.n_agents
+    started = time.time()
+    print(
+        f"gcs up: {fleet.name}: {n} agents, {len(targets)} targets ({targets.name}); logs in {work}",
+        file=sys.stderr,
+    )
+    fleet_arg = ["--fleet", str(fleet.path)]
+    code = 1
+    session = None
+    gs = None
+    try:
+        children.start("router", "router", ["-m", "gcs", "router", *fleet_arg])
+        sitl_args = ["-m", "sitl.cli", *fleet_arg, "--speedup", str(args.speedup)]
+        if args.targets is not None:
+            csv = work / "targets.csv"
+            write_csv(targets, csv)
+            sitl_args += ["--targets", str(csv)]
+        children.start("sitl", "sitl", sitl_args)
+        for v in fleet.vehicles:
+            children.start(
+                "agent-bridge",
+                f"bridge-{v.agent_id}",
+                [
+                    "-m",
+                    "agent_bridge",
+                    "--id",
+                    str(v.agent_id),
+                    "--mavlink",
+                    f"udpout:{v.host}:{v.port}",
+                    "--router",
+                    fleet.zenoh.router,
+                    "--fleet-name",
+                    fleet.name,
+                ],
+            )
+        session = open_client(fleet.zenoh.router, fleet.zenoh.config, 60.0, stop.is_set)
+        gs = GroundStation(fleet, session, targets, args.speedup)
+        last_print = 0.0
+        done_reason = ""
+        while not stop.is_set():
+            gs.step()
+            now = time.time()
+            if now - last_print > 2.0:
+                last_print = now
+                _print_status(gs)
+                dead = children.dead()
+                if dead:
+                    done_reason = f"process(es) died: {', '.join(dead[:5])}"
+                    break
+            if gs.stage_failed:
+                done_reason = gs.stage_failed
+                break
+            cov = gs.status()["coverage_time_s"]
+            if until == "converged" and gs.converged_sim_s is not None:
+                done_reason = f"converged at {gs.converged_sim_s:.2f} s"
+                code = 0
+                break
+            if until != "converged" and cov is not None and cov >= float(until):
+                done_reason = f"{float(until):.0f} s of coverage flown"
+                code = 0
+                break
+            if until == "converged" and cov is not None and cov > args.max_coverage_s:
+                done_reason = f"not converged after {args.max_coverage_s:.0f} s of coverage"
+                break
+        else:
+            done_reason = "interrupted"
+            code = 130
+        print(f"gcs up: {done_reason}", file=sys.stderr)
+        resources = children.resources()
+        doc = _up_document(gs, resources, time.time() - started, done_reason)
+        _print_summary(doc)
+        if args.json:
+            report.write_json(doc, args.json)
+            print(f"gcs up: summary written to {args.json}", file=sys.stderr)
+        return code
+    except ZenohUnavailableError as exc:
+        print(f"gcs up: error: {exc} (see {work}/router.log)", file=sys.stderr)
+        return 1
+    finally:
+        if gs is not None:
+            gs.close()
+        if session is not None:
+            session.close()
+        children.stop()
+
+
+def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str) -> dict:
+    plan = gs.plan
+    agents = report.agents_section(plan)
+    pos = gs.vehicles.positions()
+    for entry in agents:
+        p = pos[entry["id"] - 1]
+        entry["final_position"] = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
+    total_cpu = round(sum(r["cpu_s"] for r in resources.values()), 2)
+    return {
+        "format": "covernet.up/1",
+        "fleet": gs.fleet.name,
+        "fleet_file": str(gs.fleet.path),
+        "outcome": reason,
+        "mission": report.mission_section(gs.fleet),
+        "agents": agents,
+        "flight": gs.flight_metrics(),
+        "events": gs.events,
+        "resources": {
+            "by_kind": resources,
+            "total_cpu_s": total_cpu,
+            "wall_s": round(wall_s, 2),
+            "mean_cores": round(total_cpu / wall_s, 3) if wall_s > 0 else None,
+        },
+    }
+
+
+def _print_summary(doc: dict) -> None:
+    f = doc["flight"]
+    r = doc["resources"]
+    lines = ["", "summary"]
+    if f:
+        lines += [
+            f"  converged to 0.5 m of the plan at {f.get('converged_0p5_s')} s, to 0.1 m at {f.get('converged_0p1_s')} s (from coverage start)",
+            f"  worst final error to the plan {f.get('final_max_error_m')} m; minimum separation {f.get('min_separation_m')} m "
+            f"(agents {f.get('min_separation', {}).get('agents')} at {f.get('min_separation', {}).get('t_s')} s)",
+        ]
+    for kind, e in r["by_kind"].items():
+        lines.append(
+            f"  {kind:<13} {e['processes']:>3} process(es)  CPU {e['cpu_s']:8.1f} s  peak RSS {e['peak_rss_mb_max']:.0f} MB each, {e['peak_rss_mb_total']:.0f} MB in all"
+        )
+    lines.append(f"  total CPU {r['total_cpu_s']} s over {r['wall_s']} s: {r['mean_cores']} cores on average")
+    print("\n".join(lines), file=sys.stderr)
+
+
+def _until(text: str) -> str:
+    if text == "converged":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError("--until takes 'converged' or a number of seconds") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError("--until: seconds must be > 0")
+    return str(value)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    fleet_help = "fleet file (TOML); default: the built-in mission deploy/fleet.toml"
+    p = sub.add_parser(
+        "router",
+        help="run the fleet's Zenoh router",
+        description="Run a Zenoh router for the fleet (loopback by default, multicast scouting off).",
+    )
+    p.add_argument("--fleet", type=Path, default=None, help=fleet_help)
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="a Zenoh router config (JSON5), e.g. deploy/zenoh-router.json5",
+    )
+    p.add_argument(
+        "--listen", default=None, help="endpoint to listen on (default: the fleet file's [zenoh] router)"
+    )
+    p.set_defaults(func=cmd_router)
+
+    r = sub.add_parser(
+        "run",
+        help="the ground-station daemon",
+        description=(
+            "Publish the mission, bring the fleet up in stages (links and bridges, GUIDED, arm, takeoff, coverage), "
+            "supervise it, and land it on Ctrl-C or SIGTERM. Commands: gcs cmd hold|resume|land|rtl."
+        ),
+    )
+    r.add_argument("--fleet", type=Path, default=None, help=fleet_help)
+    r.add_argument(
+        "--targets", type=Path, default=None, help="CSV that replaces the world's targets (for the plan)"
+    )
+    r.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="the sitl's --speedup (simulated seconds per wall second)",
+    )
+    r.add_argument(
+        "--no-bring-up",
+        action="store_true",
+        help="pick up a fleet that is already flying (no GUIDED/arm/takeoff)",
+    )
+    r.add_argument("--zenoh-timeout-s", type=float, default=30.0, help="how long to wait for the router")
+    r.set_defaults(func=cmd_run)
+
+    u = sub.add_parser(
+        "up",
+        help="start everything and fly the mission",
+        description=(
+            "Start the Zenoh router, the sitl, one agent-bridge process per agent and the gcs; show progress while the fleet "
+            "comes up and converges; end with a summary; stop every child on exit, error or Ctrl-C."
+        ),
+    )
+    u.add_argument("--fleet", type=Path, default=None, help=fleet_help)
+    u.add_argument("--targets", type=Path, default=None, help="CSV that replaces the world's targets")
+    u.add_argument(
+        "--until", type=_until, default="converged", help="'converged' (default) or seconds of coverage"
+    )
+    u.add_argument(
+        "--max-coverage-s", type=float, default=60.0, help="give up converging after this much coverage time"
+    )
+    u.add_argument(
+        "--speedup", type=float, default=1.0, help="simulation speed factor (default 1: real time)"
+    )
+    u.add_argument(
+        "--json", type=Path, default=None, help="write the summary (the shape of gcs simulate's file)"
+    )
+    u.add_argument("--record", type=Path, default=None, help="record the flight to this MCAP file")
+    u.set_defaults(func=cmd_up)
+
+    s = sub.add_parser(
+        "status", help="print the live fleet table", description="Ask the running gcs for the fleet table."
+    )
+    s.add_argument("--fleet", type=Path, default=None, help=fleet_help)
+    s.add_argument("--json", action="store_true", help="the raw status document")
+    s.add_argument("--watch", type=float, default=0.0, metavar="S", help="refresh every S seconds")
+    s.add_argument("--zenoh-timeout-s", type=float, default=10.0)
+    s.set_defaults(func=cmd_status)
+
+    c = sub.add_parser(
+        "cmd",
+        help="operator command to the running gcs",
+        description="hold, resume, land, rtl (start resumes a held bring-up).",
+    )
+    c.add_argument("verb", choices=("hold", "resume", "land", "rtl", "start"))
+    c.add_argument("--fleet", type=Path, default=None, help=fleet_help)
+    c.add_argument("--zenoh-timeout-s", type=float, default=10.0)
+    c.set_defaults(func=cmd_cmd)
