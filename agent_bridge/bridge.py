@@ -76,14 +76,21 @@ class SensorCache:
 
 @dataclass
 class BridgeStats:
-    """What the bridge did: counts and the neighbour-state -> setpoint latencies (ms)."""
+    """What the bridge did: setpoints sent of those due (ticks in coverage or hold with a live
+    link), decisions, sensor queries, stale-neighbour holds, and the neighbour-state ->
+    setpoint latencies (ms, wall clock, the newest neighbour state used)."""
 
     setpoints: int = 0
+    due: int = 0
+    first_due_wall: float | None = None
+    last_due_wall: float | None = None
+    rate_wall_hz: float = 0.0
     decisions: int = 0
     queries: int = 0
     rejected_samples: int = 0
     stale_events: int = 0
     latency_ms: list[float] = field(default_factory=list)
+    reaction_ms: list[float] = field(default_factory=list)
 
 
 class Bridge:
@@ -123,6 +130,7 @@ class Bridge:
         self.stats = BridgeStats()
         self._last_inputs: tuple[np.ndarray, SensorCache | None] | None = None
         self._latency_ms: float | None = None
+        self._reaction_ms = 0.0
 
     # ------------------------------------------------------------------------- mission
 
@@ -300,9 +308,7 @@ class Bridge:
         if last is not None and last[1] is self.sensor and np.abs(nbr - last[0]).max() <= REUSE_TOL_M:
             # the same inputs (to the vehicles' noise floor) give the same decision: reuse it
             self.status, self.reason = "active", ""
-            self._latency_ms = (
-                now_wall - max(self.neighbours[j].wall_time_s for j in self.in_neighbours)
-            ) * 1e3
+            self._stamp(now_wall)
             return self.setpoint, None
         dim = mission.dim
         zone = nbr[:, :dim]
@@ -328,8 +334,7 @@ class Bridge:
         self.zone_state = STATE_NAMES.get(decision.state, str(decision.state))
         self.setpoint = decision.setpoint
         self._last_inputs = (nbr, self.sensor) if query is None else None
-        newest = max(self.neighbours[j].wall_time_s for j in self.in_neighbours)
-        self._latency_ms = (now_wall - newest) * 1e3
+        self._stamp(now_wall)
         if (
             query is not None
             and self.query_pending_since is not None
@@ -340,6 +345,14 @@ class Bridge:
             self.query_pending_since = now_wall
             self.stats.queries += 1
         return self.setpoint, query
+
+    def _stamp(self, now_wall: float) -> None:
+        """Note the ages of the newest neighbour state this decision used: since it was
+        published (end to end through the router) and since it arrived here (the bridge's own
+        reaction time)."""
+        nbrs = self.in_neighbours
+        self._latency_ms = (now_wall - max(self.neighbours[j].wall_time_s for j in nbrs)) * 1e3
+        self._reaction_ms = (now_wall - max(self.neighbour_seen_wall[j] for j in nbrs)) * 1e3
 
     def send_setpoint(self, setpoint: np.ndarray, now_wall: float) -> None:
         ned = frames.map_to_ned_xyz(*setpoint)
@@ -366,11 +379,13 @@ class Bridge:
         )
         self.stats.setpoints += 1
         if self.status == "active" and self.spec is not None and self.spec.role == "follower":
-            lat = self._latency_ms
-            if lat is not None:
-                self.stats.latency_ms.append((time.time() - now_wall) * 1e3 + lat)
+            if self._latency_ms is not None:
+                sent_after_ms = (time.time() - now_wall) * 1e3
+                self.stats.latency_ms.append(sent_after_ms + self._latency_ms)
+                self.stats.reaction_ms.append(sent_after_ms + self._reaction_ms)
                 if len(self.stats.latency_ms) > 20000:
                     del self.stats.latency_ms[:10000]
+                    del self.stats.reaction_ms[:10000]
 
     def coverage(self, setpoint: np.ndarray) -> Coverage:
         lat = self.stats.latency_ms[-1] if self.stats.latency_ms else 0.0

@@ -8,10 +8,13 @@ Exit codes: 0 stopped cleanly, 1 failure (no Zenoh router, the vehicle link cann
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from agent_bridge.bridge import Bridge
 from agent_bridge.host import BridgeHost
@@ -39,6 +42,32 @@ def parse_ids(text: str) -> list[int]:
     if not ids:
         raise argparse.ArgumentTypeError("no agent ids")
     return ids
+
+
+def _pct(values: np.ndarray, q: float) -> str:
+    return f"{np.percentile(values, q):.2f}" if len(values) else "-"
+
+
+def bridge_summary(b: Bridge) -> dict:
+    """One bridge's counts and latency percentiles, for --stats-json and the exit log."""
+    st = b.stats
+    lat = np.asarray(st.latency_ms)
+    # due: every tick of the time in coverage at the wall-clock rate (a starved tick is a miss)
+    span = (st.last_due_wall - st.first_due_wall) if st.first_due_wall is not None else 0.0
+    due = round(span * st.rate_wall_hz) + 1 if st.first_due_wall is not None else 0
+    return {
+        "id": b.agent_id,
+        "setpoints": st.setpoints,
+        "due": max(due, st.due),
+        "active_wall_s": round(span, 3),
+        "decisions": b.stats.decisions,
+        "queries": b.stats.queries,
+        "stale_events": b.stats.stale_events,
+        "latency_ms_p50": float(np.percentile(lat, 50)) if len(lat) else None,
+        "latency_ms_p99": float(np.percentile(lat, 99)) if len(lat) else None,
+        "latency_ms": [round(float(x), 3) for x in lat[-2000:]],
+        "reaction_ms": [round(float(x), 3) for x in st.reaction_ms[-2000:]],
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -80,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--zenoh-timeout-s", type=float, default=60.0, help="how long to wait for the router (default 60 s)"
+    )
+    parser.add_argument(
+        "--stats-json", type=Path, default=None, help="on exit, write each bridge's counts and latencies here"
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
@@ -170,15 +202,24 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         host.close()
         session.close()
-        st = [b.stats for b in bridges]
+        summary = [bridge_summary(b) for b in bridges]
+        sent, due = sum(x["setpoints"] for x in summary), sum(x["due"] for x in summary)
+        lat = np.concatenate([np.asarray(b.stats.latency_ms) for b in bridges]) if bridges else np.zeros(0)
         log.info(
-            "stopped after %d setpoints, %d decisions, %d sensor queries, %d stale-neighbour holds (%d payloads rejected)",
-            sum(s.setpoints for s in st),
-            sum(s.decisions for s in st),
-            sum(s.queries for s in st),
-            sum(s.stale_events for s in st),
+            "stopped: %d setpoints of %d due (%d missed), latency p50 %s ms p99 %s ms, %d decisions, %d sensor queries, "
+            "%d stale-neighbour holds, %d payloads rejected",
+            sent,
+            due,
+            max(0, due - sent),
+            _pct(lat, 50),
+            _pct(lat, 99),
+            sum(x["decisions"] for x in summary),
+            sum(x["queries"] for x in summary),
+            sum(x["stale_events"] for x in summary),
             host.rejected,
         )
+        if args.stats_json is not None:
+            args.stats_json.write_text(json.dumps({"bridges": summary, "rejected_payloads": host.rejected}))
     return 0
 
 

@@ -174,8 +174,12 @@ class BridgeHost:
     # ------------------------------------------------------------------------------- tick
 
     def _sleep_until(self, wall: float) -> bool:
-        """Sleep until ``wall``; True if stopped meanwhile."""
-        return self.stop_event.wait(max(0.0, wall - time.time()))
+        """Sleep until ``wall``; True if stopped meanwhile (a plain sleep costs less than an
+        Event's wait, and a signal sets the flag within a tick)."""
+        delay = wall - time.time()
+        if delay > 0:
+            time.sleep(delay)
+        return self.stop_event.is_set()
 
     def run(self) -> None:
         """Tick until stopped."""
@@ -197,7 +201,12 @@ class BridgeHost:
                 if state is not None and pub is not None:
                     pub.put(state.encode())
             deadline = tick + min(DEADLINE_SHARE * period, DEADLINE_MAX_S)
-            pending = set(self.bridges)
+            pending = set()
+            for b in self.bridges.values():
+                if b.spec is None or b.spec.role != "follower":
+                    self._decide(b, now)  # leaders need nobody's state: no second wake-up
+                else:
+                    pending.add(b.agent_id)
             look = tick + FIRST_LOOK_S
             while pending:
                 if self._sleep_until(min(look, deadline)):
@@ -218,6 +227,12 @@ class BridgeHost:
 
     def _decide(self, b: Bridge, now: float) -> None:
         setpoint, query = b.decide(now)
+        if b.mission is not None and b.mission.phase in ("coverage", "hold") and b.link_ok(now):
+            st = b.stats
+            st.due += 1
+            st.first_due_wall = now if st.first_due_wall is None else st.first_due_wall
+            st.last_due_wall = now
+            st.rate_wall_hz = b.mission.setpoint_rate_hz * b.mission.time_scale
         if setpoint is not None:
             b.send_setpoint(setpoint, now)
             pub = self._publishers.get(("coverage", b.agent_id))

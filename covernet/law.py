@@ -61,6 +61,8 @@ class FollowerLaw:
         dim: ``n``.
         epsilon: lower bound on the weights.
         solver: ``"osqp"`` (warm-started QP, cross-checked by the closed form) or ``"closed"``.
+            Either way, when the centroid's barycentric coordinates are all >= eps no constraint
+            binds and they are the QP's optimum exactly; the solver runs only when one binds.
     """
 
     def __init__(self, dim: int, epsilon: float, solver: str = "osqp") -> None:
@@ -72,6 +74,7 @@ class FollowerLaw:
         self._qp = WeightQP(dim, epsilon) if solver == "osqp" else None
         self.weights = np.full(dim + 1, 1.0 / (dim + 1))
         self.setpoint = np.zeros(3)
+        self.qp_solves = 0
 
     def decide(
         self,
@@ -125,8 +128,15 @@ class FollowerLaw:
                 Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_EMPTY, nan)
             )
         solver_ok = True
-        if self._qp is not None:
+        origin, inverse = frame
+        tail = inverse @ (centroid - origin)
+        interior = np.concatenate([[1.0 - tail.sum()], tail])
+        if (interior >= self.epsilon).all():
+            # no constraint binds: the QP's optimum is the barycentric coordinates, exactly
+            w = interior
+        elif self._qp is not None:
             w, solver_ok = self._qp.solve(zone, centroid, frame)
+            self.qp_solves += 1
         else:
             w = closed_form_single(zone, centroid, self.epsilon, frame)
         self.weights = w

@@ -365,17 +365,13 @@ class AgentState:
     status: str
 
     def encode(self) -> bytes:
-        return json.dumps(
-            {
-                "id": self.agent_id,
-                "v": self.version,
-                "t": round(self.sim_time_s, 6),
-                "wall": round(self.wall_time_s, 6),
-                "pos": [round(c, 4) for c in self.pos_m],
-                "vel": [round(c, 4) for c in self.vel_m_s],
-                "status": self.status,
-            },
-            separators=(",", ":"),
+        # formatted by hand: this runs every tick in every bridge, and json.dumps of a dict
+        # with rounded floats costs several times more for the same bytes
+        p, v = self.pos_m, self.vel_m_s
+        return (
+            f'{{"id":{self.agent_id:d},"v":{self.version:d},"t":{self.sim_time_s:.6f},"wall":{self.wall_time_s:.6f},'
+            f'"pos":[{p[0]:.4f},{p[1]:.4f},{p[2]:.4f}],"vel":[{v[0]:.4f},{v[1]:.4f},{v[2]:.4f}],'
+            f'"status":{json.dumps(self.status)}}}'
         ).encode()
 
     @staticmethod

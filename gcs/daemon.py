@@ -30,6 +30,8 @@ from gcs.vehicles import GUIDED, IN_AIR, LAND, RTL, TAKEOFF, VehicleLinks
 
 log = logging.getLogger(__name__)
 
+#: Rest between the daemon's rounds, wall seconds (telemetry is read in batches).
+BATCH_S = 0.01
 #: Snapshots of the fleet's positions for the flight metrics, per simulated second.
 SNAPSHOT_RATE_HZ = 20.0
 #: Converged: every agent within this of its setpoint, setpoints moving less than SETTLE_SPEED.
@@ -290,13 +292,21 @@ class GroundStation:
         times = [v.sim_time_s for v in self.vehicles.views if v.pos_m is not None]
         return max(times) if times else 0.0
 
+    def coverage_time_s(self) -> float | None:
+        """Simulated seconds since coverage started (None before)."""
+        return None if self.coverage_start_sim_s is None else self.sim_time_s() - self.coverage_start_sim_s
+
     def step(self, timeout_s: float = 0.02) -> None:
-        """One round: serve I/O, advance the bring-up, supervise."""
-        for key, _ in self.selector.select(timeout_s):
-            if key.data is None:
-                self._drain()
-            else:
-                self.vehicles.service(key.data, time.time())
+        """One round: serve I/O, advance the bring-up, supervise.
+
+        The round takes in everything that is ready, then rests ``BATCH_S`` so that the next
+        round finds a batch of datagrams instead of waking for each of 57 vehicles' telemetry.
+        """
+        ready = self.selector.select(timeout_s)
+        now = time.time()
+        for key, _ in ready:
+            if key.data is not None:
+                self.vehicles.service(key.data, now)
         self._drain()
         now = time.time()
         self.vehicles.keepalive(now)
@@ -307,6 +317,7 @@ class GroundStation:
         ):
             self._advance(now)
         self._supervise()
+        time.sleep(BATCH_S)
 
     # ------------------------------------------------------------------------- bring-up
 

@@ -26,6 +26,11 @@ from gcs.daemon import GroundStation
 
 log = logging.getLogger(__name__)
 
+#: ``--bridges-per-process auto``: at most this many bridge processes per core.
+PROCESSES_PER_CORE = 8
+#: Scheduling niceness of the bridge processes gcs up starts (the sitl and the gcs keep 0).
+BRIDGE_NICE = 5
+
 
 # -------------------------------------------------------------------------------- router
 
@@ -212,10 +217,14 @@ class Children:
         self.log_dir = log_dir
         self.procs: list[tuple[str, str, subprocess.Popen]] = []
 
-    def start(self, kind: str, name: str, args: list[str]) -> subprocess.Popen:
+    def start(self, kind: str, name: str, args: list[str], nice: int = 0) -> subprocess.Popen:
         log_file = (self.log_dir / f"{name}.log").open("wb")
         proc = subprocess.Popen(
-            [sys.executable, *args], stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
+            [sys.executable, *args],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=(lambda: os.nice(nice)) if nice else None,
         )
         log_file.close()
         self.procs.append((kind, name, proc))
@@ -243,6 +252,18 @@ class Children:
             entry["peak_rss_mb_max"] = round(max(entry["peak_rss_mb_max"], rss_kb / 1024), 1)
             entry["peak_rss_mb_total"] = round(entry["peak_rss_mb_total"] + rss_kb / 1024, 1)
         return out
+
+    def cpu_seconds(self) -> float:
+        """CPU seconds every child has used so far (plus this process)."""
+        tick = os.sysconf("SC_CLK_TCK")
+        total = 0.0
+        for _, _, proc in self.procs:
+            try:
+                stat = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += (int(stat[11]) + int(stat[12])) / tick
+            except (OSError, ValueError):
+                continue
+        return total + sum(os.times()[:2])
 
     def dead(self) -> list[str]:
         return [name for _, name, p in self.procs if p.poll() is not None]
@@ -274,42 +295,74 @@ def cmd_up(args: argparse.Namespace) -> int:
         f"gcs up: {fleet.name}: {n} agents, {len(targets)} targets ({targets.name}); logs in {work}",
         file=sys.stderr,
     )
+    busy = _busy_ports(fleet)
+    if busy:
+        print(f"gcs up: error: {busy} (is another fleet running?)", file=sys.stderr)
+        return 1
     fleet_arg = ["--fleet", str(fleet.path)]
     code = 1
     session = None
     gs = None
     try:
         children.start("router", "router", ["-m", "gcs", "router", *fleet_arg])
-        sitl_args = ["-m", "sitl.cli", *fleet_arg, "--speedup", str(args.speedup)]
+        sitl_args = [
+            "-m",
+            "sitl.cli",
+            *fleet_arg,
+            "--speedup",
+            str(args.speedup),
+            "--stats-json",
+            str(work / "sitl.json"),
+        ]
         if args.targets is not None:
             csv = work / "targets.csv"
             write_csv(targets, csv)
             sitl_args += ["--targets", str(csv)]
         children.start("sitl", "sitl", sitl_args)
-        for v in fleet.vehicles:
-            children.start(
-                "agent-bridge",
-                f"bridge-{v.agent_id}",
-                [
-                    "-m",
-                    "agent_bridge",
+        per = bridges_per_process(args.bridges_per_process, n)
+        ids = [v.agent_id for v in fleet.vehicles]
+        for start in range(0, n, per):
+            group = ids[start : start + per]
+            name = f"bridge-{group[0]}" if len(group) == 1 else f"bridges-{group[0]}-{group[-1]}"
+            if len(group) == 1:
+                v = fleet.vehicle(group[0])
+                where = [
                     "--id",
                     str(v.agent_id),
                     "--mavlink",
                     f"udpout:{v.host}:{v.port}",
                     "--router",
                     fleet.zenoh.router,
+                ]
+            else:
+                where = ["--fleet", str(fleet.path), "--ids", f"{group[0]}-{group[-1]}"]
+            children.start(
+                "agent-bridge",
+                name,
+                [
+                    "-m",
+                    "agent_bridge",
+                    *where,
                     "--fleet-name",
                     fleet.name,
+                    "--stats-json",
+                    str(work / f"{name}.json"),
                 ],
+                # the sitl stands for the vehicles' own flight controllers, which never wait for
+                # a companion computer's CPU: on a shared machine the bridges yield to it
+                nice=BRIDGE_NICE,
             )
         session = open_client(fleet.zenoh.router, fleet.zenoh.config, 60.0, stop.is_set)
         gs = GroundStation(fleet, session, targets, args.speedup)
         last_print = 0.0
         done_reason = ""
+        window: list[tuple[float, float]] = []  # (wall, cpu) from 5 s into coverage
         while not stop.is_set():
             gs.step()
             now = time.time()
+            cov_t = gs.coverage_time_s()
+            if cov_t is not None and cov_t >= 5.0 and (not window or now - window[-1][0] >= 1.0):
+                window.append((now, children.cpu_seconds()))
             if now - last_print > 2.0:
                 last_print = now
                 _print_status(gs)
@@ -320,7 +373,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             if gs.stage_failed:
                 done_reason = gs.stage_failed
                 break
-            cov = gs.status()["coverage_time_s"]
+            cov = cov_t
             if until == "converged" and gs.converged_sim_s is not None:
                 done_reason = f"converged at {gs.converged_sim_s:.2f} s"
                 code = 0
@@ -337,7 +390,13 @@ def cmd_up(args: argparse.Namespace) -> int:
             code = 130
         print(f"gcs up: {done_reason}", file=sys.stderr)
         resources = children.resources()
-        doc = _up_document(gs, resources, time.time() - started, done_reason)
+        if len(window) >= 2:
+            resources["_coverage_cores"] = round(
+                (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]), 3
+            )
+        wall_s = time.time() - started
+        children.stop()
+        doc = _up_document(gs, resources, wall_s, done_reason, _stats_files(work, n))
         _print_summary(doc)
         if args.json:
             report.write_json(doc, args.json)
@@ -354,13 +413,81 @@ def cmd_up(args: argparse.Namespace) -> int:
         children.stop()
 
 
-def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str) -> dict:
+def _busy_ports(fleet: Fleet) -> str:
+    """A vehicle port or the router port another process already holds, described; else ''."""
+    import socket
+
+    for v in fleet.vehicles:
+        with socket.socket(socket.AF_INET6 if ":" in v.host else socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((v.host, v.port))
+            except OSError:
+                return f"UDP port {v.host}:{v.port} of vehicle {v.agent_id} is in use"
+    endpoint = fleet.zenoh.router
+    if endpoint.startswith("tcp/"):
+        host, _, port = endpoint[4:].rpartition(":")
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # a closed router's TIME_WAIT is no owner
+            try:
+                s.bind((host.strip("[]"), int(port)))
+            except OSError:
+                return f"the router endpoint {endpoint} is in use"
+    return ""
+
+
+def bridges_per_process(setting: str, n_agents: int) -> int:
+    """Agents per bridge process: a number, or ``auto`` (one per agent while the machine has a
+    core for every AGENTS_PER_CORE agents, else as few processes as keep within that)."""
+    if setting != "auto":
+        return max(1, int(setting))
+    cores = os.cpu_count() or 1
+    processes = max(1, min(n_agents, cores * PROCESSES_PER_CORE))
+    return -(-n_agents // processes)
+
+
+def _stats_files(work: Path, n: int) -> dict:
+    """What the sitl and the bridges reported on exit: setpoint rates, misses, latency."""
+    out: dict = {}
+    sitl = work / "sitl.json"
+    if sitl.is_file():
+        out["sitl"] = json.loads(sitl.read_text())
+    bridges = []
+    for path in sorted(work.glob("bridge*.json")):
+        bridges.extend(json.loads(path.read_text())["bridges"])
+    if bridges:
+        lat = np.concatenate(
+            [np.asarray(b["latency_ms"], dtype=float) for b in bridges if b["latency_ms"]] or [np.zeros(0)]
+        )
+        react = np.concatenate(
+            [np.asarray(b.get("reaction_ms", []), dtype=float) for b in bridges] or [np.zeros(0)]
+        )
+        rates = [b["setpoints"] / b["active_wall_s"] for b in bridges if b["active_wall_s"] > 0]
+        sent, due = sum(b["setpoints"] for b in bridges), sum(b["due"] for b in bridges)
+        out["bridges"] = {
+            "reported": len(bridges),
+            "setpoint_rate_hz_min": round(min(rates), 3) if rates else None,
+            "setpoint_rate_hz_median": round(float(np.median(rates)), 3) if rates else None,
+            "setpoints": sent,
+            "due": due,
+            "missed_pct": round(100.0 * max(0, due - sent) / due, 3) if due else None,
+            "latency_ms_p50": round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
+            "latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
+            "reaction_ms_p50": round(float(np.percentile(react, 50)), 3) if len(react) else None,
+            "reaction_ms_p99": round(float(np.percentile(react, 99)), 3) if len(react) else None,
+            "sensor_queries": sum(b["queries"] for b in bridges),
+            "stale_holds": sum(b["stale_events"] for b in bridges),
+        }
+    return out
+
+
+def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str, stats: dict) -> dict:
     plan = gs.plan
     agents = report.agents_section(plan)
     pos = gs.vehicles.positions()
     for entry in agents:
         p = pos[entry["id"] - 1]
         entry["final_position"] = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
+    coverage_cores = resources.pop("_coverage_cores", None)
     total_cpu = round(sum(r["cpu_s"] for r in resources.values()), 2)
     return {
         "format": "covernet.up/1",
@@ -371,11 +498,13 @@ def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str)
         "agents": agents,
         "flight": gs.flight_metrics(),
         "events": gs.events,
+        "processes": stats,
         "resources": {
             "by_kind": resources,
             "total_cpu_s": total_cpu,
             "wall_s": round(wall_s, 2),
             "mean_cores": round(total_cpu / wall_s, 3) if wall_s > 0 else None,
+            "coverage_cores": coverage_cores,
         },
     }
 
@@ -394,7 +523,22 @@ def _print_summary(doc: dict) -> None:
         lines.append(
             f"  {kind:<13} {e['processes']:>3} process(es)  CPU {e['cpu_s']:8.1f} s  peak RSS {e['peak_rss_mb_max']:.0f} MB each, {e['peak_rss_mb_total']:.0f} MB in all"
         )
-    lines.append(f"  total CPU {r['total_cpu_s']} s over {r['wall_s']} s: {r['mean_cores']} cores on average")
+    lines.append(
+        f"  total CPU {r['total_cpu_s']} s over {r['wall_s']} s: {r['mean_cores']} cores on average, "
+        f"{r['coverage_cores']} cores while covering (all processes, from 5 s into coverage)"
+    )
+    b = doc.get("processes", {}).get("bridges")
+    if b:
+        lines.append(
+            f"  setpoints: median {b['setpoint_rate_hz_median']} Hz per vehicle (min {b['setpoint_rate_hz_min']}), "
+            f"{b['missed_pct']} % missed; neighbour state -> setpoint p50 {b['latency_ms_p50']} ms, p99 {b['latency_ms_p99']} ms "
+            f"from publication (p50 {b['reaction_ms_p50']} ms, p99 {b['reaction_ms_p99']} ms from arrival)"
+        )
+    sitl = doc.get("processes", {}).get("sitl")
+    if sitl:
+        lines.append(
+            f"  sitl: {sitl['real_time_factor']}x real time over the run, {sitl['overruns']} overruns"
+        )
     print("\n".join(lines), file=sys.stderr)
 
 
@@ -478,6 +622,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--json", type=Path, default=None, help="write the summary (the shape of gcs simulate's file)"
     )
     u.add_argument("--record", type=Path, default=None, help="record the flight to this MCAP file")
+    u.add_argument(
+        "--bridges-per-process",
+        default="auto",
+        metavar="K|auto",
+        help="agents per agent-bridge process: 1 is one process per agent, as on real companion computers; "
+        f"auto (the default) keeps one per agent while the machine has a core for every {PROCESSES_PER_CORE} "
+        "processes and packs them otherwise (on 2 cores, 57 agents run in 15 processes of 4)",
+    )
     u.set_defaults(func=cmd_up)
 
     s = sub.add_parser(

@@ -21,6 +21,17 @@ GCS_COMPONENT_ID = M.MAV_COMP_ID_MISSIONPLANNER  # 190
 GUIDED, RTL, LAND = 4, 6, 9
 TAKEOFF = M.MAV_LANDED_STATE_TAKEOFF
 IN_AIR = M.MAV_LANDED_STATE_IN_AIR
+#: What the gcs reads of each vehicle's telemetry; the rest is skipped unparsed.
+WANTED = frozenset(
+    {
+        M.MAVLINK_MSG_ID_HEARTBEAT,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        M.MAVLINK_MSG_ID_SYS_STATUS,
+        M.MAVLINK_MSG_ID_COMMAND_ACK,
+        M.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
 #: A vehicle whose heartbeat is older than this (wall seconds) is reported lost.
 HEARTBEAT_TIMEOUT_S = 3.0
 
@@ -69,7 +80,9 @@ class VehicleLinks:
         self.links: list[MavConnection] = []
         self.views: list[VehicleView] = []
         for v in fleet.vehicles:
-            self.links.append(MavConnection(f"udpout:{v.host}:{v.port}", GCS_SYSTEM_ID, GCS_COMPONENT_ID))
+            self.links.append(
+                MavConnection(f"udpout:{v.host}:{v.port}", GCS_SYSTEM_ID, GCS_COMPONENT_ID, wanted=WANTED)
+            )
             self.views.append(VehicleView(v.agent_id, v.system_id))
         self._last_heartbeat = -math.inf
         self._rate_asked = np.full(len(self.links), -math.inf)

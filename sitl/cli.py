@@ -6,6 +6,7 @@ Exit codes: 0 stopped cleanly, 1 failure (a port in use, no Zenoh router), 2 bad
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from pathlib import Path
@@ -54,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=30.0,
         help="how long to wait for the Zenoh router (default 30 s)",
     )
+    parser.add_argument(
+        "--stats-json", type=Path, default=None, help="on exit, write the run's counters here"
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
 
@@ -99,8 +103,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        stats = sitl.stats()
         sitl.close()
-        log.info("sitl: stopped after %.1f s of simulated time", sitl.sim.time_s)
+        log.info(
+            "sitl: stopped after %.1f s of simulated time (%.3gx real time, %d overruns)",
+            stats["sim_time_s"],
+            stats["real_time_factor"],
+            stats["overruns"],
+        )
+        if args.stats_json is not None:
+            args.stats_json.write_text(json.dumps(stats))
     return 0
 
 

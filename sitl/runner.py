@@ -54,6 +54,7 @@ class Sitl:
         self.token = None
         self.overruns = 0
         self.steps = 0
+        self.started_wall: float | None = None
 
     def start_world(self) -> None:
         """Connect to the fleet's router and serve the ``world/targets`` queryable."""
@@ -74,6 +75,8 @@ class Sitl:
         sim = self.sim
         dt_wall = sim.dt_s / self.options.speedup
         next_wall = time.monotonic()
+        self.started_wall = next_wall
+        self._sim_at_start = sim.time_s
         last_status = next_wall
         last_expiry = next_wall
         v0, vn = self.fleet.vehicles[0], self.fleet.vehicles[-1]
@@ -128,6 +131,28 @@ class Sitl:
             p50,
             self.overruns,
         )
+
+    def stats(self) -> dict:
+        """Counters of the run: simulated time, its pace, overruns, what was received and refused."""
+        wall = time.monotonic() - self.started_wall if self.started_wall is not None else 0.0
+        sim_s = self.sim.time_s - getattr(self, "_sim_at_start", 0.0)
+        counters = self.server.counters
+        return {
+            "vehicles": self.sim.n,
+            "sim_time_s": round(self.sim.time_s, 3),
+            "wall_s": round(wall, 3),
+            "real_time_factor": round(sim_s / wall, 4) if wall > 0 else 0.0,
+            "speedup": self.options.speedup,
+            "overruns": self.overruns,
+            "messages": sum(c.messages for c in counters),
+            "setpoints": sum(c.setpoints for c in counters),
+            "commands": sum(c.commands for c in counters),
+            "refused": sum(c.refused for c in counters),
+            "foreign": sum(c.foreign for c in counters),
+            "dropped": sum(link.stats.rejected for link in self.server.links),
+            "sensor_answers": self.sensor.stats.answered if self.sensor else 0,
+            "sensor_rejected": self.sensor.stats.rejected if self.sensor else 0,
+        }
 
     def close(self) -> None:
         if self.sensor is not None:
