@@ -14,7 +14,7 @@ from __future__ import annotations
 PREFIX = "covernet"
 
 #: Operator commands the gcs and the bridges obey.
-COMMANDS = ("start", "hold", "resume", "land", "rtl")
+COMMANDS = ("start", "hold", "resume", "land", "rtl", "update")
 
 
 def fleet_root(fleet: str) -> str:

@@ -26,7 +26,7 @@ from covernet.targets import Targets
 from fleet import keys
 from fleet.codecs import AgentSpec, AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import Fleet
-from gcs.vehicles import GUIDED, IN_AIR, LAND, RTL, TAKEOFF, VehicleLinks
+from gcs.vehicles import GUIDED, LAND, RTL, TAKEOFF, M, VehicleLinks, mode_name
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +47,7 @@ class Stage:
 
 
 STAGES = (
+    Stage("probe", 3.0),
     Stage("links", 120.0),
     Stage("guided", 20.0),
     Stage("arm", 20.0),
@@ -139,10 +140,11 @@ class GroundStation:
             keys.alive(name, "bridge", "*"), lambda s: self._queue("alive", s), history=True
         )
         self._token = session.liveliness().declare_token(keys.alive(name, "gcs"))
+        self.published = False
         if not bring_up:
             self.stage_index = len(STAGES)
             self.mission = self.mission.with_phase("coverage")
-        self.publish_mission()
+            self.publish_mission()
 
     # ------------------------------------------------------------------------------ mission
 
@@ -174,6 +176,7 @@ class GroundStation:
         )
 
     def publish_mission(self) -> None:
+        self.published = True
         self._mission_pub.put(self.mission.encode())
 
     def set_phase(self, phase: str, why: str) -> None:
@@ -205,16 +208,18 @@ class GroundStation:
             pass
 
     def _on_mission_query(self, query) -> None:
-        query.reply(keys.mission(self.fleet.name), self.mission.encode())
+        if self.published:  # while probing for a fleet already flying, say nothing
+            query.reply(keys.mission(self.fleet.name), self.mission.encode())
 
     def _on_status_query(self, query) -> None:
         query.reply(keys.gcs_status(self.fleet.name), json.dumps(self.status()).encode())
 
     def _on_command(self, query) -> None:
         verb = str(query.key_expr).rsplit("/", 1)[-1]
+        payload = query.payload.to_bytes() if query.payload is not None else b""
         done = threading.Event()
         result: dict = {}
-        self._queue("command", (verb, done, result))
+        self._queue("command", (verb, payload, done, result))
         done.wait(5.0)
         query.reply(
             query.key_expr, json.dumps(result or {"ok": False, "error": "the gcs did not answer"}).encode()
@@ -247,8 +252,8 @@ class GroundStation:
                             self.alive_bridges.discard(int(agent))
                             self.event("bridge", f"bridge {agent} vanished")
                 elif kind == "command":
-                    verb, done, result = item
-                    result.update(self.command(verb))
+                    verb, payload, done, result = item
+                    result.update(self.command(verb, payload))
                     done.set()
             except CodecError as exc:
                 self.rejected += 1
@@ -263,8 +268,11 @@ class GroundStation:
         self.events.append({"t_s": round(sim, 3), "wall": time.time(), "kind": kind, "text": text})
         log.info("%s: %s", kind, text)
 
-    def command(self, verb: str) -> dict:
-        """An operator command: hold, resume, land, rtl (start starts a stalled bring-up)."""
+    def command(self, verb: str, payload: bytes = b"") -> dict:
+        """An operator command: hold, resume, land, rtl, update (a new fleet file's geometry as
+        the payload), start (coverage again after a hold or a stop)."""
+        if verb == "update":
+            return self._update_from(payload)
         if verb == "hold":
             self.set_phase("hold", "operator")
         elif verb == "resume":
@@ -282,6 +290,33 @@ class GroundStation:
         else:
             return {"ok": False, "error": f"unknown command {verb!r}"}
         return {"ok": True, "phase": self.mission.phase}
+
+    def _update_from(self, payload: bytes) -> dict:
+        """``gcs cmd update``: a fleet file's text; same fleet, same vehicles, new mission."""
+        from fleet.errors import FleetError
+        from fleet.fleetfile import load
+
+        if len(payload) > 1_000_000:
+            return {"ok": False, "error": "the fleet file is too large"}
+        folder = self.fleet.path.parent
+        tmp = folder / f".update-{os.getpid()}-{time.time_ns()}.toml"
+        try:
+            tmp.write_bytes(payload)
+            fleet = load(tmp)
+        except (FleetError, OSError) as exc:
+            return {"ok": False, "error": str(exc).replace(str(tmp), "the update")}
+        finally:
+            tmp.unlink(missing_ok=True)
+        if fleet.name != self.fleet.name:
+            return {"ok": False, "error": f"the update is for fleet {fleet.name!r}, not {self.fleet.name!r}"}
+        old = [(v.host, v.port, v.system_id) for v in self.fleet.vehicles]
+        if [(v.host, v.port, v.system_id) for v in fleet.vehicles] != old:
+            return {
+                "ok": False,
+                "error": "the update must keep the same vehicles (count, endpoints and system ids)",
+            }
+        self.update_mission(fleet)
+        return {"ok": True, "phase": self.mission.phase, "version": self.mission.version}
 
     def land_all(self, why: str) -> None:
         self.set_phase("land", why)
@@ -325,7 +360,11 @@ class GroundStation:
         stage = STAGES[self.stage_index]
         views = self.vehicles.views
         alt = self.fleet.mission.altitude_m
-        if stage.name == "links":
+        if stage.name == "probe":
+            if not self._probe(now, stage):
+                return
+            late = []
+        elif stage.name == "links":
             late = [v.agent_id for v in views if not v.alive(now) or v.pos_m is None]
             late += [
                 a for a in range(1, len(views) + 1) if a not in self.alive_bridges or a not in self.states
@@ -338,10 +377,13 @@ class GroundStation:
             self._resend(late, self.vehicles.arm, now)
         elif stage.name == "takeoff":
             late = [v.agent_id for v in views if v.pos_m is None or abs(v.pos_m[2] - alt) > 0.3]
+            # not landed_state alone: it flickers while motors spool on the ground
             climbing = {
                 v.agent_id
                 for v in views
-                if v.landed_state in (TAKEOFF, IN_AIR) or (v.pos_m is not None and v.pos_m[2] > 0.2)
+                if v.acks.get(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
+                or v.landed_state == TAKEOFF
+                or (v.pos_m is not None and v.pos_m[2] > 0.5)
             }
             self._resend([a for a in late if a not in climbing], lambda k: self.vehicles.takeoff(k, alt), now)
         else:  # coverage
@@ -364,6 +406,33 @@ class GroundStation:
                 f"stage {stage.name} timed out after {stage.timeout_s:.0f} s; late: {_ids(late)}"
             )
             self.event("stage", self.stage_failed)
+
+    def _probe(self, now: float, stage: Stage) -> bool:
+        """Is the fleet already flying a mission (a restarted gcs)? Bridges that have one
+        publish their states; then this gcs takes the fleet over where it is, with a newer
+        mission version, instead of bringing it up again. Returns True when the probe is over."""
+        flying = [
+            s for s in self.states.values() if s.version >= 1 and s.status in ("active", "hold", "standby")
+        ]
+        if not flying and now - self.stage_started < stage.timeout_s:
+            return False
+        if flying and len(flying) < len(self.vehicles.views) and now - self.stage_started < 1.5:
+            return False  # a moment more to hear every bridge
+        if flying:
+            version = max(s.version for s in flying) + 1
+            phase = "coverage" if any(s.status == "active" for s in flying) else "hold"
+            self.mission = self._mission(version, phase)
+            self.event(
+                "probe",
+                f"fleet already flying mission v{version - 1} ({len(flying)} bridges): taking it over as v{version}",
+            )
+            self.publish_mission()
+            self.stage_index = len(STAGES)  # flying already: no GUIDED, arm or takeoff again
+            self.stage_started = now
+            self.coverage_start_sim_s = self.sim_time_s()
+            return False
+        self.publish_mission()
+        return True
 
     def _resend(self, late: list[int], send, now: float) -> None:
         if now - getattr(self, "_resent_at", -math.inf) < 1.0:
@@ -425,7 +494,6 @@ class GroundStation:
         rows = []
         for view in self.vehicles.views:
             a = view.agent_id
-            st = self.states.get(a)
             cov = self.coverage.get(a)
             pos = view.pos_m
             desired = self.plan.desired_positions[a - 1]
@@ -436,11 +504,9 @@ class GroundStation:
                     "role": self.fleet.network.role(a),
                     "link": "ok" if view.alive(now) else "lost",
                     "link_rate_hz": round(view.rate_hz(now), 1),
-                    "mode": view.mode,
+                    "mode": mode_name(view.mode),
                     "armed": view.armed,
-                    "bridge": st.status
-                    if st is not None
-                    else ("alive" if a in self.alive_bridges else "absent"),
+                    "bridge": self._bridge_status(a, now),
                     "pos": None if pos is None else [round(float(c), 3) for c in pos],
                     "to_setpoint_m": None
                     if pos is None or sp is None
@@ -465,6 +531,19 @@ class GroundStation:
             "agents": rows,
             "events": self.events[-20:],
         }
+
+    def _bridge_status(self, agent: int, now: float) -> str:
+        """What the bridge last said of itself, or ``gone`` (its liveliness token vanished),
+        ``stale`` (no state for longer than the mission's stale time), ``absent`` (never seen)."""
+        st = self.states.get(agent)
+        alive = agent in self.alive_bridges
+        if st is None:
+            return "alive" if alive else "absent"
+        if not alive:
+            return "gone"
+        if (now - st.wall_time_s) * self.time_scale > max(1.0, self.mission.stale_after_s):
+            return "stale"
+        return st.status
 
     def flight_metrics(self) -> dict:
         """The flight against the plan, counted from coverage start."""

@@ -37,9 +37,13 @@ BRIDGE_NICE = 5
 
 def cmd_router(args: argparse.Namespace) -> int:
     fleet = load(args.fleet)
-    listen = args.listen or fleet.zenoh.router
     config = args.config
+    listen = args.listen or fleet.zenoh.router
     conf = router_config([listen], config)
+    if config is not None:
+        if args.listen is not None:
+            conf.insert_json5("listen/endpoints", json.dumps([args.listen]))
+        listen = ", ".join(json.loads(conf.get_json("listen/endpoints")) or ["(nothing)"])
     stop = threading.Event()
     _on_signals(stop.set)
     try:
@@ -173,11 +177,11 @@ def _status_table(s: dict) -> str:
         f"fleet {s['fleet']}  mission v{s['mission_version']}  phase {s['phase']}  stage {s['stage']}  "
         f"t {s['sim_time_s']:.1f} s  coverage {s['coverage_time_s']} s  converged {s['converged_s']}  "
         f"rejected payloads {s['rejected_payloads']}",
-        f"{'id':>4} {'role':<8} {'link':<5} {'Hz':>5} {'mode':>4} {'arm':<3} {'bridge':<10} {'to sp m':>8} {'to plan m':>9} {'zone':<14} {'batt':>4}",
+        f"{'id':>4} {'role':<8} {'link':<5} {'Hz':>5} {'mode':>9} {'arm':<3} {'bridge':<10} {'to sp m':>8} {'to plan m':>9} {'zone':<14} {'batt':>4}",
     ]
     for r in s["agents"]:
         lines.append(
-            f"{r['id']:>4} {r['role']:<8} {r['link']:<5} {r['link_rate_hz']:>5.1f} {r['mode']:>4} {'yes' if r['armed'] else 'no':<3} "
+            f"{r['id']:>4} {r['role']:<8} {r['link']:<5} {r['link_rate_hz']:>5.1f} {r['mode']:>9} {'yes' if r['armed'] else 'no':<3} "
             f"{r['bridge']:<10} {_num(r['to_setpoint_m']):>8} {_num(r['to_plan_m']):>9} {r['zone']!s:<14} {r['battery_pct']:>4}"
         )
     for e in s["events"][-8:]:
@@ -190,9 +194,16 @@ def _num(value) -> str:
 
 
 def cmd_cmd(args: argparse.Namespace) -> int:
+    payload = b""
+    if args.verb == "update":
+        if args.mission is None:
+            print("gcs cmd update: error: give the new fleet file with --mission FILE", file=sys.stderr)
+            return 2
+        load(args.mission)  # a bad file is a one-line error here, before the gcs sees it
+        payload = args.mission.read_bytes()
     fleet, session = _client(args)
     try:
-        replies = [r for r in session.get(keys.command(fleet.name, args.verb), timeout=6.0)]
+        replies = [r for r in session.get(keys.command(fleet.name, args.verb), payload=payload, timeout=6.0)]
         ok = [r for r in replies if r.ok is not None]
         if not ok:
             print(f"gcs cmd: no gcs of fleet {fleet.name} answered", file=sys.stderr)
@@ -515,9 +526,9 @@ def _print_summary(doc: dict) -> None:
     lines = ["", "summary"]
     if f:
         lines += [
-            f"  converged to 0.5 m of the plan at {f.get('converged_0p5_s')} s, to 0.1 m at {f.get('converged_0p1_s')} s (from coverage start)",
-            f"  worst final error to the plan {f.get('final_max_error_m')} m; minimum separation {f.get('min_separation_m')} m "
-            f"(agents {f.get('min_separation', {}).get('agents')} at {f.get('min_separation', {}).get('t_s')} s)",
+            f"  converged to 0.5 m of the plan at {_num(f.get('converged_0p5_s'))} s, to 0.1 m at {_num(f.get('converged_0p1_s'))} s (from coverage start)",
+            f"  worst final error to the plan {_num(f.get('final_max_error_m'))} m; minimum separation {_num(f.get('min_separation_m'))} m "
+            f"(agents {f.get('min_separation', {}).get('agents')} at {_num(f.get('min_separation', {}).get('t_s'))} s)",
         ]
     for kind, e in r["by_kind"].items():
         lines.append(
@@ -644,9 +655,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser(
         "cmd",
         help="operator command to the running gcs",
-        description="hold, resume, land, rtl (start resumes a held bring-up).",
+        description="hold (hold the last setpoints), resume, land, rtl, start, update --mission F (a new mission version).",
     )
-    c.add_argument("verb", choices=("hold", "resume", "land", "rtl", "start"))
+    c.add_argument("verb", choices=keys.COMMANDS)
+    c.add_argument(
+        "--mission", type=Path, default=None, help="with update: the new fleet file (same fleet and vehicles)"
+    )
     c.add_argument("--fleet", type=Path, default=None, help=fleet_help)
     c.add_argument("--zenoh-timeout-s", type=float, default=10.0)
     c.set_defaults(func=cmd_cmd)

@@ -106,7 +106,7 @@ class VehicleLinks:
                     self.events.append(
                         (
                             view.agent_id,
-                            f"mode {_mode_name(view.mode)} -> {_mode_name(mode)}{', armed' if armed else ', disarmed'}",
+                            f"mode {mode_name(view.mode)} -> {mode_name(mode)}{', armed' if armed else ', disarmed'}",
                         )
                     )
                 view.heartbeat_wall = now
@@ -170,7 +170,8 @@ class VehicleLinks:
             link.close()
 
 
-def _mode_name(mode: int) -> str:
+def mode_name(mode: int) -> str:
+    """ArduCopter's name of a custom mode number (the number itself when unknown)."""
     return {0: "STABILIZE", 2: "ALT_HOLD", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 17: "BRAKE"}.get(
         mode, str(mode)
     )

@@ -64,6 +64,7 @@ FS_GUIDED_TIMEOUT = 4
 FORCE_DISARM = 21196
 #: A vehicle this close to the ground counts as touching it, metres.
 GROUND_M = 0.05
+LAND_DETECT_S = 0.5  # on the ground this long (armed, not taking off): landed
 #: Largest accepted coordinate of a guided target, metres.
 MAX_TARGET_M = 10_000.0
 
@@ -116,6 +117,9 @@ class Autopilot:
         self.target_time = np.zeros(n)
         self.target_yaw_rate = np.zeros(n)
         self.taking_off = np.zeros(n, dtype=bool)
+        # ArduCopter's land_complete: armed on the ground, motors at spin-min until a takeoff
+        # (GUIDED ignores position targets meanwhile); set again by the landing detector
+        self.land_complete = np.ones(n, dtype=bool)
         self.takeoff_alt = np.zeros(n)
         self.rtl_phase = np.zeros(n, dtype=np.int64)
         self.rtl_loiter_until = np.zeros(n)
@@ -211,6 +215,7 @@ class Autopilot:
     def _disarm(self, vehicle: int) -> None:
         self.armed[vehicle] = False
         self.taking_off[vehicle] = False
+        self.land_complete[vehicle] = True
         self.target_kind[vehicle] = TARGET_NONE
         self._say(vehicle, "Disarming motors")
 
@@ -238,6 +243,7 @@ class Autopilot:
                 mavlink2.MAV_SEVERITY_WARNING,
             )
         self.taking_off[vehicle] = True
+        self.land_complete[vehicle] = False
         self.takeoff_alt[vehicle] = altitude_m
         self.hold[vehicle] = pos
         self.setpoint[vehicle] = pos
@@ -506,6 +512,7 @@ class Autopilot:
         down = armed & on_ground & ~self.taking_off
         self.landed_since[~down] = self.time_s
         landed_for = self.time_s - self.landed_since
+        self.land_complete |= down & (landed_for > LAND_DETECT_S)
         # LAND and RTL disarm a second after touching down; otherwise after DISARM_DELAY
         done_landing = down & ((self.mode == LAND) | (self.mode == RTL)) & (landed_for > 1.0)
         idle = down & (p["DISARM_DELAY"] > 0) & (landed_for > p["DISARM_DELAY"])
@@ -514,7 +521,7 @@ class Autopilot:
             self._disarm(int(v))
             self.hold[v] = pos[v]
         state = np.full(self.n, IN_AIR, dtype=np.int64)
-        state[on_ground | ~self.armed] = ON_GROUND
+        state[on_ground | ~self.armed | self.land_complete] = ON_GROUND
         state[self.armed & self.taking_off] = TAKEOFF
         descending = (
             self.armed

@@ -115,7 +115,7 @@ class FleetSim:
         """Advance every vehicle by one physics step."""
         dyn = self.dynamics
         ap = self.autopilot
-        active = ap.armed.copy()
+        active = ap.armed & ~ap.land_complete  # landed: motors at spin-min, no lift
         # velocity and acceleration feed-forward folded into the position the law sees:
         # k4 (r_d' - r) - k3 r' - k2 r'' with r_d' = r_d + (k3 v_d + k2 a_d) / k4
         k = self.gains_k

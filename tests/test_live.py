@@ -1,0 +1,371 @@
+"""The live fleet end to end, with real processes on loopback: a Zenoh router, the sitl,
+agent-bridge processes and the gcs, talking real MAVLink over UDP and Zenoh over TCP.
+
+* ``gcs up`` flies the built-in default mission (57 agents) to Algorithm 1's plan, and a
+  small fleet to the plan of a CSV of targets it has never seen;
+* on a 21-agent fleet flown by ``gcs run``: a bridge killed mid-flight (its descendants hold,
+  the gcs reports it) and restarted rejoins; ``gcs cmd update`` is followed; a gcs killed
+  mid-flight is replaced by a new one that takes the fleet over without re-arming it; SIGTERM
+  lands the fleet.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from support import REPO, Process, free_tcp_port, free_udp_base, write_fleet
+
+from covernet.planning import plan
+from covernet.targets import write_csv
+from fleet import keys
+from fleet.fleetfile import Fleet, load
+from fleet.zsession import open_client
+
+pytestmark = pytest.mark.slow
+
+VICTIM = 6  # a first-layer follower: its descendants listen to it
+
+
+def _ports_free(fleet: Fleet) -> list[str]:
+    """The vehicle and router ports some process still holds (empty: every child is gone)."""
+    held = []
+    for v in fleet.vehicles:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((v.host, v.port))
+            except OSError:
+                held.append(f"udp {v.port}")
+    host, _, port = fleet.zenoh.router[4:].rpartition(":")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, int(port)))
+        except OSError:
+            held.append(f"tcp {port}")
+    return held
+
+
+def _default_fleet(tmp_path: Path) -> Path:
+    """deploy/fleet.toml as it is, on ports nobody else uses."""
+    text = (REPO / "deploy" / "fleet.toml").read_text()
+    base = free_udp_base(57)
+    text = text.replace("mavlink_base_port = 5760", f"mavlink_base_port = {base}")
+    text = text.replace('router = "tcp/127.0.0.1:7447"', f'router = "tcp/127.0.0.1:{free_tcp_port()}"')
+    assert str(base) in text and "7447" not in text
+    path = tmp_path / "fleet.toml"
+    path.write_text(text)
+    return path
+
+
+def _gcs_up(fleet_path: Path, out: Path, log: Path, *extra: str, timeout_s: float = 300.0) -> dict:
+    with log.open("wb") as f:
+        rc = subprocess.run(
+            [sys.executable, "-m", "gcs", "up", "--fleet", str(fleet_path), "--json", str(out), *extra],
+            cwd=REPO,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            timeout=timeout_s,
+        ).returncode
+    assert rc == 0, log.read_text()[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
+    fleet_path = _default_fleet(tmp_path)
+    doc = _gcs_up(fleet_path, tmp_path / "up.json", tmp_path / "up.log", "--until", "converged")
+    flight = doc["flight"]
+    assert len(doc["agents"]) == 57
+    assert flight["converged_0p5_s"] is not None and flight["converged_0p5_s"] <= 15.0, flight
+    assert flight["final_max_error_m"] < 0.5
+    for agent in doc["agents"]:
+        err = np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"]))
+        assert err < 0.5, (agent["id"], err)
+    assert flight["min_separation_m"] > 0.0
+    kinds = doc["resources"]["by_kind"]
+    assert set(kinds) == {"router", "sitl", "agent-bridge"}
+    assert sum(e["processes"] for e in kinds.values()) >= 3
+    assert doc["processes"]["bridges"]["reported"] == 57
+    assert doc["processes"]["bridges"]["setpoint_rate_hz_median"] > 15.0
+    assert _ports_free(load(fleet_path)) == [], "gcs up left a child running"
+
+
+def test_gcs_up_with_targets_from_a_csv_never_seen(tmp_path: Path) -> None:
+    rng = np.random.default_rng(20261213)
+    centres = rng.uniform(-30, 30, size=(3, 2))
+    pts = np.concatenate([c + rng.normal(0, 6, size=(60, 2)) for c in centres])
+    pts = np.clip(pts, -49, 49)
+    csv = tmp_path / "targets.csv"
+    csv.write_text(
+        "x,y,z,intensity\n" + "".join(f"{x:.3f},{y:.3f},0,{rng.uniform(0.2, 1.0):.3f}\n" for x, y in pts)
+    )
+    fleet_path = write_fleet(
+        tmp_path / "fleet.toml", free_udp_base(9), layers=1, name="csv", router_port=free_tcp_port()
+    )
+    doc = _gcs_up(
+        fleet_path, tmp_path / "up.json", tmp_path / "up.log", "--targets", str(csv), "--until", "converged"
+    )
+    fleet = load(fleet_path)
+    targets = fleet.targets(csv)
+    m = fleet.mission
+    expected = plan(fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution)
+    for agent in doc["agents"]:
+        desired = expected.desired_positions[agent["id"] - 1]
+        assert np.allclose(agent["desired_position"], desired, atol=1e-6), "the plan is not the CSV's"
+        assert np.linalg.norm(np.subtract(agent["final_position"], desired)) < 0.5
+    assert doc["flight"]["converged_0p5_s"] <= 15.0
+
+
+# ------------------------------------------------------------------ a fleet flown by gcs run
+
+
+class LiveFleet:
+    """A 21-agent fleet: router, sitl, the victim's bridge alone, the other bridges in one
+    process, and ``gcs run``; every process stopped by its PID at the end."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.path = write_fleet(
+            tmp / "fleet.toml", free_udp_base(21), layers=2, name="live", router_port=free_tcp_port()
+        )
+        # the world as a file: a built-in shape is scaled to the mission's polygon, and the
+        # mission update below changes the polygon but not the world
+        write_csv(load(self.path).targets(), tmp / "world.csv")
+        with self.path.open("a") as f:
+            f.write('[world]\ntargets = "world.csv"\n')
+        self.fleet = load(self.path)
+        self.procs: dict[str, Process] = {}
+        self.expected_dead: set[str] = set()
+        fleet_arg = ["--fleet", str(self.path)]
+        self.start("router", ["-m", "gcs", "router", *fleet_arg])
+        self.start("sitl", ["-m", "sitl.cli", *fleet_arg])
+        others = ",".join(str(a) for a in range(1, 22) if a != VICTIM)
+        self.start("bridges", ["-m", "agent_bridge", *fleet_arg, "--ids", others])
+        self.start_victim()
+        self.start("gcs", ["-m", "gcs", "run", *fleet_arg])
+        self.session = open_client(self.fleet.zenoh.router, None, 30.0)
+
+    def start(self, name: str, args: list[str]) -> Process:
+        n = sum(1 for k in self.procs if k.startswith(name))
+        self.procs[name] = proc = Process(args, self.tmp / f"{name}-{n}.log")
+        return proc
+
+    def start_victim(self) -> Process:
+        v = self.fleet.vehicle(VICTIM)
+        return self.start(
+            "victim",
+            [
+                "-m",
+                "agent_bridge",
+                "--id",
+                str(VICTIM),
+                "--mavlink",
+                f"udpout:{v.host}:{v.port}",
+                "--router",
+                self.fleet.zenoh.router,
+                "--fleet-name",
+                self.fleet.name,
+            ],
+        )
+
+    def status(self) -> dict | None:
+        replies = [
+            r for r in self.session.get(keys.gcs_status(self.fleet.name), timeout=3.0) if r.ok is not None
+        ]
+        return json.loads(replies[0].ok.payload.to_bytes()) if replies else None
+
+    def wait(self, what: str, predicate: Callable[[dict], bool], timeout_s: float) -> dict:
+        end = time.monotonic() + timeout_s
+        last = None
+        while time.monotonic() < end:
+            s = self.status()
+            if s is not None:
+                last = s
+                if predicate(s):
+                    return s
+            for name, p in self.procs.items():
+                assert p.alive() or name in self.expected_dead, f"{name} died:\n{p.log()[-2000:]}"
+            time.sleep(0.5)
+        raise AssertionError(f"timed out waiting for {what}; last status: {json.dumps(last)[-3000:]}")
+
+    def close(self) -> None:
+        self.session.close()
+        for p in reversed(list(self.procs.values())):
+            p.stop(timeout_s=60.0)
+
+
+def _all_near_plan(s: dict, tol_m: float = 0.5) -> bool:
+    return all(r["to_plan_m"] is not None and r["to_plan_m"] < tol_m for r in s["agents"])
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory) -> Iterator[LiveFleet]:
+    fleet = LiveFleet(tmp_path_factory.mktemp("live"))
+    try:
+        yield fleet
+    finally:
+        fleet.close()
+
+
+def test_gcs_run_brings_the_fleet_up_and_converges(live: LiveFleet) -> None:
+    s = live.wait("convergence", lambda s: s["converged_s"] is not None, 120.0)
+    assert s["stage"] == "flying" and s["phase"] == "coverage"
+    assert _all_near_plan(s)
+    assert all(r["armed"] and r["mode"] == "GUIDED" and r["bridge"] == "active" for r in s["agents"])
+
+
+def test_a_killed_bridge_is_reported_its_descendants_hold_and_it_rejoins(live: LiveFleet) -> None:
+    listeners = live.fleet.network.out_neighbours()[VICTIM]
+    assert listeners
+    victim = live.procs["victim"]
+    before = next(r for r in live.status()["agents"] if r["id"] == VICTIM)["pos"]
+    victim.kill()  # SIGKILL by PID: no goodbye
+    live.expected_dead = {"victim"}
+
+    def reported(s: dict) -> bool:
+        rows = {r["id"]: r for r in s["agents"]}
+        return rows[VICTIM]["bridge"] == "gone" and all(rows[a]["bridge"] == "hold" for a in listeners)
+
+    s = live.wait("the gcs to report the dead bridge and its listeners holding", reported, 20.0)
+    assert any("vanished" in e["text"] for e in s["events"])
+    time.sleep(4.0)  # past the vehicle's 3 s guided timeout: it holds where it was
+    rows = {r["id"]: r for r in live.status()["agents"]}
+    assert rows[VICTIM]["armed"] and rows[VICTIM]["link"] == "ok"
+    assert np.linalg.norm(np.subtract(rows[VICTIM]["pos"], before)) < 0.5
+    for a in listeners:
+        assert rows[a]["to_plan_m"] < 0.5  # holding their last safe setpoint, not drifting
+
+    live.start_victim()
+    live.expected_dead = set()
+    s = live.wait(
+        "the restarted bridge to rejoin",
+        lambda s: all(r["bridge"] == "active" for r in s["agents"]) and _all_near_plan(s),
+        40.0,
+    )
+    assert next(r for r in s["agents"] if r["id"] == VICTIM)["zone"] is not None
+
+
+def test_a_mission_update_mid_flight_is_followed(live: LiveFleet) -> None:
+    version = live.status()["mission_version"]
+    new = live.tmp / "smaller.toml"
+    new.write_text(
+        live.path.read_text().replace(
+            "boundary = [[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]]",
+            "boundary = [[-35.0, -35.0], [35.0, -35.0], [35.0, 35.0], [-35.0, 35.0]]",
+        )
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs", "cmd", "update", "--mission", str(new), "--fleet", str(live.path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    expected = load(new)
+    m = expected.mission
+    world = live.fleet.targets()
+    desired = plan(
+        expected.network, world, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
+    ).desired_positions
+
+    def flown(s: dict) -> bool:
+        return s["mission_version"] == version + 1 and all(
+            r["pos"] is not None and np.linalg.norm(np.subtract(r["pos"], desired[r["id"] - 1])) < 0.5
+            for r in s["agents"]
+        )
+
+    s = live.wait("the fleet to fly the new mission", flown, 60.0)
+    assert _all_near_plan(s)  # the gcs judges against the new plan too
+    corner = next(r for r in s["agents"] if r["id"] == 1)["pos"]
+    assert np.allclose(np.abs(corner[:2]), 35.0, atol=0.5)
+    # a wrong fleet file is refused with a one-line reason, and nothing changes
+    bad = live.tmp / "other.toml"
+    bad.write_text(new.read_text().replace('name = "live"', 'name = "other"'))
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs", "cmd", "update", "--mission", str(bad), "--fleet", str(live.path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 1 and "fleet 'other'" in out.stderr and "Traceback" not in out.stderr
+    assert live.status()["mission_version"] == version + 1
+    live.path.write_text(new.read_text())  # the fleet file says what the fleet flies now
+
+
+def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet) -> None:
+    old = live.status()
+    live.procs["gcs"].kill()
+    live.expected_dead = {"gcs"}
+    time.sleep(3.0)  # the fleet goes on covering on its own meanwhile
+    live.start("gcs", ["-m", "gcs", "run", "--fleet", str(live.path)])
+    live.expected_dead = set()
+    s = live.wait(
+        "the new gcs to take over",
+        lambda s: s["stage"] == "flying" and s["mission_version"] > old["mission_version"],
+        30.0,
+    )
+    texts = [e["text"] for e in s["events"]]
+    assert any("taking it over" in t for t in texts), texts
+    assert not any(t.startswith(("guided done", "arm done", "takeoff done")) for t in texts), texts
+    assert s["phase"] == "coverage"
+    s = live.wait(
+        "the fleet under the new gcs",
+        lambda s: all(r["armed"] and r["bridge"] == "active" for r in s["agents"]) and _all_near_plan(s),
+        30.0,
+    )
+    assert not any("disarmed" in e["text"] for e in s["events"])
+
+
+def test_sigterm_lands_the_fleet(live: LiveFleet) -> None:
+    gcs = live.procs["gcs"]
+    rc = gcs.stop(timeout_s=90.0)  # SIGTERM: land every vehicle, wait for them to disarm
+    assert rc == 0, gcs.log()[-2000:]
+    log = gcs.log()
+    assert "still armed" not in log
+    assert "land: gcs stopping" in log
+
+
+def test_the_deploy_zenoh_configs_carry_a_fleet(tmp_path: Path) -> None:
+    """deploy/zenoh-router.json5 and deploy/zenoh-client.json5, as shipped (port aside)."""
+    port = free_tcp_port()
+    client = tmp_path / "client.json5"
+    client.write_text(
+        (REPO / "deploy" / "zenoh-client.json5").read_text().replace("127.0.0.1:7447", f"127.0.0.1:{port}")
+    )
+    router = Process(
+        [
+            "-m",
+            "gcs",
+            "router",
+            "--config",
+            str(REPO / "deploy" / "zenoh-router.json5"),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        tmp_path / "router.log",
+    )
+    try:
+        a = open_client("tcp/127.0.0.1:0", client, 20.0)
+        b = open_client("tcp/127.0.0.1:0", client, 20.0)
+        got: list[bytes] = []
+        sub = b.declare_subscriber("covernet/t/agent/1/state", lambda s: got.append(s.payload.to_bytes()))
+        end = time.monotonic() + 10.0
+        while not got and time.monotonic() < end:
+            a.put("covernet/t/agent/1/state", b"hello")
+            time.sleep(0.1)
+        sub.undeclare()
+        a.close()
+        b.close()
+        assert got and got[0] == b"hello"
+        assert f"tcp/127.0.0.1:{port}" in router.log()
+    finally:
+        assert router.stop() == 0
