@@ -219,7 +219,11 @@ def main(argv: list[str] | None = None) -> int:
             host.rejected,
         )
         if args.stats_json is not None:
-            args.stats_json.write_text(json.dumps({"bridges": summary, "rejected_payloads": host.rejected}))
+            args.stats_json.write_text(
+                json.dumps(
+                    {"bridges": summary, "rejected_payloads": host.rejected, "late_ticks": host.late_ticks}
+                )
+            )
     return 0
 
 

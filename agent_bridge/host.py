@@ -26,10 +26,15 @@ from fleet.codecs import AgentState, CodecError, Mission, ZoneQuery, ZoneTargets
 
 log = logging.getLogger(__name__)
 
-#: After the tick, first look for the neighbours' states this much later (wall seconds) ...
-FIRST_LOOK_S = 0.003
+#: Layer l publishes its state l * LAYER_STEP_S after the tick (leaders at the tick, at most
+#: half a period for the deepest layer): a follower's in-neighbours are all of lower layers, so
+#: it decides on their states of this tick as they arrive, and the fleet's work is spread over
+#: the tick instead of falling on one instant on every host.
+LAYER_STEP_MAX_S = 0.006
+#: After its in-neighbours' layer has published, first look for their states this much later ...
+FIRST_LOOK_S = 0.0015
 #: ... then every POLL_S, until the deadline: this share of the period, at most DEADLINE_MAX_S.
-POLL_S = 0.002
+POLL_S = 0.001
 DEADLINE_SHARE = 0.4
 DEADLINE_MAX_S = 0.02
 #: How often to ask for the mission while none has come.
@@ -65,6 +70,9 @@ class BridgeHost:
         self._mission_sub = session.declare_subscriber(mission_key, zenoh.handlers.FifoChannel(64))
         self._last_mission_ask = -math.inf
         self._tick_count = 0
+        self._layer: dict[int, int] = {}
+        #: (tick wall time, ms late) of every tick this process woke for half a period late
+        self.late_ticks: list[tuple[float, float]] = []
 
     # ------------------------------------------------------------------------ Zenoh input
 
@@ -134,6 +142,7 @@ class BridgeHost:
             return  # an older version arriving late
         self.mission = mission
         self.fleet_name = mission.fleet
+        self._layer = mission_layers(mission)
         log.info("mission %s v%d phase %s", mission.fleet, mission.version, mission.phase)
         for b in self.bridges.values():
             b.set_mission(mission)
@@ -188,42 +197,55 @@ class BridgeHost:
             rate = mission.setpoint_rate_hz * mission.time_scale if mission else 20.0
             period = 1.0 / rate
             tick = math.floor(time.time() / period + 1.0) * period
-            if self._sleep_until(tick):
+            if self._sleep_until(tick) or self._tick(tick, period):
                 break
-            self._tick_count += 1
+
+    def _tick(self, tick: float, period: float) -> bool:
+        """One tick: every bridge publishes its state at its layer's offset; leaders then decide,
+        followers once their in-neighbours' states of this tick are in (or at a deadline).
+        Returns True if stopped meanwhile."""
+        self._tick_count += 1
+        now = time.time()
+        if now - tick > 0.5 * period and len(self.late_ticks) < 10_000:
+            self.late_ticks.append((round(tick, 3), round((now - tick) * 1e3, 1)))
+        self._take_in()
+        self._ask_mission(now)
+        layer = self._layer
+        step = min(LAYER_STEP_MAX_S, 0.5 * period / max(1, max(layer.values(), default=1)))
+        window = min(DEADLINE_SHARE * period, DEADLINE_MAX_S)
+        publish = sorted(((tick + layer.get(a, 0) * step, a) for a in self.bridges), reverse=True)
+        pending: dict[int, tuple[float, float]] = {}  # follower -> (first look, deadline)
+        for b in self.bridges.values():
+            b.service_link(now)
+            if b.spec is not None and b.spec.role == "follower":
+                start = tick + (layer.get(b.agent_id, 1) - 1) * step
+                pending[b.agent_id] = (start + FIRST_LOOK_S, start + window)
+        while publish or pending:
             now = time.time()
-            self._take_in()
-            self._ask_mission(now)
-            for b in self.bridges.values():
+            while publish and publish[-1][0] <= now:
+                b = self.bridges[publish.pop()[1]]
                 b.service_link(now)
-                state = b.own_state(now)
+                state = b.own_state(time.time())  # stamped as it leaves: neighbours count from it
                 pub = self._publishers.get(("state", b.agent_id))
                 if state is not None and pub is not None:
                     pub.put(state.encode())
-            deadline = tick + min(DEADLINE_SHARE * period, DEADLINE_MAX_S)
-            pending = set()
-            for b in self.bridges.values():
                 if b.spec is None or b.spec.role != "follower":
-                    self._decide(b, now)  # leaders need nobody's state: no second wake-up
-                else:
-                    pending.add(b.agent_id)
-            look = tick + FIRST_LOOK_S
-            while pending:
-                if self._sleep_until(min(look, deadline)):
-                    return
+                    self._decide(b, time.time())  # leaders need nobody's state
+            looking = [a for a, (first, _) in pending.items() if first <= now]
+            if looking:
                 self._take_in()
                 now = time.time()
-                for agent_id in list(pending):
+                for agent_id in looking:
                     b = self.bridges[agent_id]
-                    if (
-                        now >= deadline
-                        or b.spec is None
-                        or b.spec.role != "follower"
-                        or b.neighbours_fresh(tick)
-                    ):
+                    if now >= pending[agent_id][1] or b.spec is None or b.neighbours_fresh(tick):
                         self._decide(b, now)
-                        pending.discard(agent_id)
-                look = now + POLL_S
+                        del pending[agent_id]
+            wake = [max(first, now + POLL_S) for first, _ in pending.values()]
+            if publish:
+                wake.append(publish[-1][0])
+            if wake and self._sleep_until(min(wake)):
+                return True
+        return False
 
     def _decide(self, b: Bridge, now: float) -> None:
         setpoint, query = b.decide(now)
@@ -255,3 +277,29 @@ class BridgeHost:
                 pass
         for b in self.bridges.values():
             b.close()
+
+
+def mission_layers(mission: Mission) -> dict[int, int]:
+    """Each agent's layer (leaders 0; a follower one more than its deepest in-neighbour),
+    from the mission's in-neighbour lists. A cycle (a hostile mission) counts as layer 1."""
+    layer: dict[int, int] = {}
+    for agent_id in mission.agents:
+        stack = [agent_id]
+        visiting: set[int] = set()
+        while stack:
+            a = stack[-1]
+            if a in layer:
+                stack.pop()
+                continue
+            nbrs = mission.agents[a].in_neighbours
+            todo = [j for j in nbrs if j not in layer and j in mission.agents]
+            if not nbrs:
+                layer[a] = 0
+            elif todo and a not in visiting:
+                visiting.add(a)
+                stack.extend(j for j in todo if j not in visiting)
+                continue
+            else:
+                layer[a] = 1 + max((layer.get(j, 0) for j in nbrs), default=0)
+            stack.pop()
+    return layer

@@ -38,6 +38,8 @@ SNAPSHOT_RATE_HZ = 20.0
 SETTLE_ERROR_M = 0.1
 SETTLE_SPEED_M_S = 0.05
 SETTLE_FOR_S = 2.0
+#: Samples the states' and coverage reports' ring channels keep between two rounds.
+INBOX_RING = 8192
 
 
 @dataclass(frozen=True)
@@ -130,11 +132,13 @@ class GroundStation:
         self._mission_q = session.declare_queryable(keys.mission(name), self._on_mission_query)
         self._status_q = session.declare_queryable(keys.gcs_status(name), self._on_status_query)
         self._cmd_q = session.declare_queryable(f"{keys.fleet_root(name)}/cmd/*", self._on_command)
+        # the fleet's states and coverage reports (over a thousand samples a second) wait in
+        # ring channels that step() drains: no Python callback on zenoh's threads for them
         self._state_sub = session.declare_subscriber(
-            keys.all_agent_states(name), lambda s: self._queue("state", s)
+            keys.all_agent_states(name), zenoh.handlers.RingChannel(INBOX_RING)
         )
         self._cov_sub = session.declare_subscriber(
-            keys.all_agent_coverage(name), lambda s: self._queue("coverage", s)
+            keys.all_agent_coverage(name), zenoh.handlers.RingChannel(INBOX_RING)
         )
         self._alive_sub = session.liveliness().declare_subscriber(
             keys.alive(name, "bridge", "*"), lambda s: self._queue("alive", s), history=True
@@ -233,17 +237,23 @@ class GroundStation:
                 pass
         except BlockingIOError:
             pass
+        while (sample := self._state_sub.try_recv()) is not None:
+            try:
+                agent = keys.agent_id_of(str(sample.key_expr))
+                state = AgentState.decode(sample.payload.to_bytes(), expected_id=agent)
+                self.states[state.agent_id] = state
+            except CodecError as exc:
+                self._rejected("state", exc)
+        while (sample := self._cov_sub.try_recv()) is not None:
+            try:
+                cov = Coverage.decode(sample.payload.to_bytes())
+                self.coverage[cov.agent_id] = cov
+            except CodecError as exc:
+                self._rejected("coverage", exc)
         while self.inbox:
             kind, item = self.inbox.popleft()
             try:
-                if kind == "state":
-                    agent = keys.agent_id_of(str(item.key_expr))
-                    state = AgentState.decode(item.payload.to_bytes(), expected_id=agent)
-                    self.states[state.agent_id] = state
-                elif kind == "coverage":
-                    cov = Coverage.decode(item.payload.to_bytes())
-                    self.coverage[cov.agent_id] = cov
-                elif kind == "alive":
+                if kind == "alive":
                     agent = str(item.key_expr).rsplit("/", 1)[-1]
                     if agent.isdigit():
                         if item.kind == zenoh.SampleKind.PUT:
@@ -256,12 +266,15 @@ class GroundStation:
                     result.update(self.command(verb, payload))
                     done.set()
             except CodecError as exc:
-                self.rejected += 1
-                if self.rejected <= 10 or self.rejected % 1000 == 0:
-                    log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
+                self._rejected(kind, exc)
         for agent, text in self.vehicles.events:
             self.event("vehicle", f"{agent}: {text}")
         self.vehicles.events.clear()
+
+    def _rejected(self, kind: str, exc: Exception) -> None:
+        self.rejected += 1
+        if self.rejected <= 10 or self.rejected % 1000 == 0:
+            log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
 
     def event(self, kind: str, text: str) -> None:
         sim = self.sim_time_s()

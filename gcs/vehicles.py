@@ -112,8 +112,8 @@ class VehicleLinks:
                 view.heartbeat_wall = now
                 view.mode, view.armed, view.system_status = mode, armed, int(msg.system_status)
             elif kind == "LOCAL_POSITION_NED":
-                view.pos_m = frames.ned_to_map(np.array([msg.x, msg.y, msg.z], dtype=float))
-                view.vel_m_s = frames.ned_to_map(np.array([msg.vx, msg.vy, msg.vz], dtype=float))
+                view.pos_m = np.array(frames.ned_to_map_xyz(msg.x, msg.y, msg.z))
+                view.vel_m_s = np.array(frames.ned_to_map_xyz(msg.vx, msg.vy, msg.vz))
                 view.sim_time_s = msg.time_boot_ms / 1000.0
                 view.position_wall = now
             elif kind == "EXTENDED_SYS_STATE":
