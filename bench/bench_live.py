@@ -110,7 +110,7 @@ def report(doc: dict, per_process: str) -> list[str]:
         f"{'all':<14} {sum(e['processes'] for e in kinds.values()):>5} {r['total_cpu_s']:>8.1f} "
         f"{'':>10} {'':>11} {sum(e['peak_rss_mb_total'] for e in kinds.values()):>10.0f}"
     )
-    lines.append(f"(the gcs is this benchmark's gcs up process; its CPU is in 'all' over {r['wall_s']} s)")
+    lines.append(f"(CPU seconds over the whole run of {r['wall_s']} s, bring-up included)")
     return lines
 
 

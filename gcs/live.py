@@ -401,6 +401,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             code = 130
         print(f"gcs up: {done_reason}", file=sys.stderr)
         resources = children.resources()
+        resources["gcs"] = _own_resources()
         if len(window) >= 2:
             resources["_coverage_cores"] = round(
                 (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]), 3
@@ -422,6 +423,20 @@ def cmd_up(args: argparse.Namespace) -> int:
         if session is not None:
             session.close()
         children.stop()
+
+
+def _own_resources() -> dict:
+    """This process (the gcs of ``gcs up``) in the shape of :meth:`Children.resources`."""
+    import resource
+
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    cpu = sum(os.times()[:2])
+    return {
+        "processes": 1,
+        "cpu_s": round(cpu, 2),
+        "peak_rss_mb_max": round(rss_mb, 1),
+        "peak_rss_mb_total": round(rss_mb, 1),
+    }
 
 
 def _busy_ports(fleet: Fleet) -> str:

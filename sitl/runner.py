@@ -91,8 +91,11 @@ class Sitl:
             vn.port,
         )
         while not self.stop_event.is_set():
-            now = time.monotonic()
-            self.server.poll(next_wall - now if now < next_wall else 0.0)
+            self.server.poll(0.0)
+            # serve traffic until the step is due: poll returns as soon as a datagram arrives,
+            # and stepping then would run the simulation ahead of the wall clock
+            while (wait := next_wall - time.monotonic()) > 0 and not self.stop_event.is_set():
+                self.server.poll(wait)
             sim.step()
             self.server.telemetry()
             self.steps += 1

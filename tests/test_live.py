@@ -90,7 +90,8 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
         assert err < 0.5, (agent["id"], err)
     assert flight["min_separation_m"] > 0.0
     kinds = doc["resources"]["by_kind"]
-    assert set(kinds) == {"router", "sitl", "agent-bridge"}
+    assert set(kinds) == {"router", "sitl", "agent-bridge", "gcs"}
+    assert all(e["cpu_s"] > 0 and e["peak_rss_mb_max"] > 10 for e in kinds.values())
     assert sum(e["processes"] for e in kinds.values()) >= 3
     assert doc["processes"]["bridges"]["reported"] == 57
     assert doc["processes"]["bridges"]["setpoint_rate_hz_median"] > 15.0
