@@ -398,6 +398,7 @@ class Bridge:
             tuple(setpoint),
             self.status,
             lat,
+            self.stats.setpoints,
         )
 
     def close(self) -> None:

@@ -332,6 +332,13 @@ class Mission:
         return replace(self, phase=phase)
 
 
+def _count(doc: dict[str, Any], key: str) -> int:
+    value = doc.get(key, 0)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**53:
+        raise CodecError(f"{key}: not a count")
+    return value
+
+
 def _positive(doc: dict[str, Any], key: str, limit: float) -> float:
     value = _number(doc, key, limit=limit)
     if value <= 0:
@@ -412,6 +419,8 @@ class Coverage:
         setpoint_m: the setpoint sent, map frame.
         status: the bridge's state (as in :class:`AgentState`).
         latency_ms: from the newest neighbour state used to the setpoint sent (wall clock).
+        setpoints_sent: setpoints the bridge has sent its vehicle so far (a reader of these
+            reports, sent only every few ticks, gets the setpoint rate from it).
     """
 
     agent_id: int
@@ -422,6 +431,7 @@ class Coverage:
     setpoint_m: tuple[float, float, float]
     status: str
     latency_ms: float = 0.0
+    setpoints_sent: int = 0
 
     def encode(self) -> bytes:
         return json.dumps(
@@ -434,6 +444,7 @@ class Coverage:
                 "setpoint": [round(c, 4) for c in self.setpoint_m],
                 "status": self.status,
                 "latency_ms": round(self.latency_ms, 3),
+                "sent": self.setpoints_sent,
             },
             separators=(",", ":"),
         ).encode()
@@ -474,4 +485,5 @@ class Coverage:
             sp,
             status[:32],
             _number(doc, "latency_ms", 0.0, limit=1e9),
+            _count(doc, "sent"),
         )

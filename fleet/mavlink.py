@@ -131,4 +131,9 @@ class MavLink:
 
     def pack(self, msg) -> bytes:
         """Encode a message (with this end's next sequence number, signed if the link is)."""
-        return msg.pack(self.mav)
+        buf = msg.pack(self.mav)
+        # pymavlink advances the sequence in send(), which this sans-IO transport never calls
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
+        self.mav.total_bytes_sent += len(buf)
+        return buf

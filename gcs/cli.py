@@ -13,7 +13,7 @@ import sys
 from covernet.errors import CovernetError
 from fleet.errors import FleetError
 from fleet.zsession import ZenohUnavailableError
-from gcs import live, offline
+from gcs import live, logreview, offline
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     offline.register(sub)
     live.register(sub)
+    logreview.register(sub)
     return parser
 
 

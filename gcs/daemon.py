@@ -24,8 +24,10 @@ from covernet import metrics
 from covernet.planning import Plan, plan
 from covernet.targets import Targets
 from fleet import keys
-from fleet.codecs import AgentSpec, AgentState, CodecError, Coverage, Mission
+from fleet.codecs import AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import Fleet
+from gcs.mission import mission_for
+from gcs.recorder import FlightRecorder
 from gcs.vehicles import GUIDED, LAND, RTL, TAKEOFF, M, VehicleLinks, mode_name
 
 log = logging.getLogger(__name__)
@@ -82,6 +84,8 @@ class GroundStation:
         time_scale: the sitl's speed factor (simulated seconds per wall second).
         bring_up: fly the fleet up (links, GUIDED, arm, takeoff, coverage); False picks up a
             fleet that is already flying (a restarted gcs) without re-arming it.
+        recorder: the flight log (mission, plan and ground truth, states, coverage, every
+            MAVLink message to and from the vehicles, events, fleet snapshots), or None.
     """
 
     def __init__(
@@ -91,18 +95,25 @@ class GroundStation:
         targets: Targets,
         time_scale: float = 1.0,
         bring_up: bool = True,
+        recorder: FlightRecorder | None = None,
     ) -> None:
         self.fleet = fleet
         self.session = session
         self.targets = targets
         self.time_scale = time_scale
         self.bring_up = bring_up
+        self.recorder = recorder
+        self._sim_now_s = 0.0
         m = fleet.mission
         self.plan: Plan = plan(
             fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
         )
         self.mission = self._mission(version=1, phase="standby")
-        self.vehicles = VehicleLinks(fleet, position_rate_hz=SNAPSHOT_RATE_HZ)
+        if recorder is not None:
+            recorder.plan(0, self.plan, targets)
+        self.vehicles = VehicleLinks(
+            fleet, position_rate_hz=SNAPSHOT_RATE_HZ, tap=self._record_mavlink if recorder else None
+        )
         self.stop_event = threading.Event()
         self.inbox: collections.deque = collections.deque(maxlen=200_000)
         self.states: dict[int, AgentState] = {}
@@ -153,35 +164,22 @@ class GroundStation:
     # ------------------------------------------------------------------------------ mission
 
     def _mission(self, version: int, phase: str) -> Mission:
-        f = self.fleet
-        net = f.network
-        agents: dict[int, AgentSpec] = {}
-        for agent in range(1, net.n_agents + 1):
-            role = net.role(agent)
-            sysid = f.vehicle(agent).system_id
-            if role == "follower":
-                agents[agent] = AgentSpec(agent, role, net.neighbours_of(agent), None, sysid)
-            else:
-                target = tuple(float(c) for c in net.leader_positions[agent - 1])
-                agents[agent] = AgentSpec(agent, role, (), target, sysid)
-        m = f.mission
-        return Mission(
-            fleet=f.name,
-            version=version,
-            phase=phase,
-            dim=m.dim,
-            altitude_m=m.altitude_m,
-            epsilon=m.epsilon,
-            setpoint_rate_hz=m.setpoint_rate_hz,
-            time_scale=self.time_scale,
-            sensor_margin_m=5.0,
-            stale_after_s=0.5,
-            agents=agents,
-        )
+        return mission_for(self.fleet, version, phase, self.time_scale)
 
     def publish_mission(self) -> None:
         self.published = True
         self._mission_pub.put(self.mission.encode())
+        if self.recorder is not None:
+            self.recorder.mission(self._t_ns(), self.mission)
+
+    def _t_ns(self, sim_s: float | None = None) -> int:
+        """Log time: the simulation clock (the vehicles' ``time_boot_ms``) in nanoseconds."""
+        return round((self._sim_now_s if sim_s is None else sim_s) * 1e9)
+
+    def _record_mavlink(self, agent_id: int, msg, direction: str) -> None:
+        boot_ms = getattr(msg, "time_boot_ms", None) if direction == "rx" else None
+        t_ns = boot_ms * 1_000_000 if isinstance(boot_ms, int) else self._t_ns()
+        self.recorder.mavlink(t_ns, agent_id, msg, direction)
 
     def set_phase(self, phase: str, why: str) -> None:
         if self.mission.phase != phase:
@@ -197,6 +195,8 @@ class GroundStation:
             fleet.network, self.targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
         )
         self.mission = self._mission(self.mission.version + 1, self.mission.phase)
+        if self.recorder is not None:
+            self.recorder.plan(self._t_ns(), self.plan, self.targets)
         self.converged_sim_s = None
         self._settled_since = None
         self.event("mission", f"version {self.mission.version}")
@@ -242,12 +242,16 @@ class GroundStation:
                 agent = keys.agent_id_of(str(sample.key_expr))
                 state = AgentState.decode(sample.payload.to_bytes(), expected_id=agent)
                 self.states[state.agent_id] = state
+                if self.recorder is not None:
+                    self.recorder.agent_state(self._t_ns(state.sim_time_s), state)
             except CodecError as exc:
                 self._rejected("state", exc)
         while (sample := self._cov_sub.try_recv()) is not None:
             try:
                 cov = Coverage.decode(sample.payload.to_bytes())
                 self.coverage[cov.agent_id] = cov
+                if self.recorder is not None:
+                    self.recorder.coverage(self._t_ns(cov.sim_time_s), cov)
             except CodecError as exc:
                 self._rejected("coverage", exc)
         while self.inbox:
@@ -280,6 +284,8 @@ class GroundStation:
         sim = self.sim_time_s()
         self.events.append({"t_s": round(sim, 3), "wall": time.time(), "kind": kind, "text": text})
         log.info("%s: %s", kind, text)
+        if self.recorder is not None:
+            self.recorder.event(self._t_ns(sim), kind, text)
 
     def command(self, verb: str, payload: bytes = b"") -> dict:
         """An operator command: hold, resume, land, rtl, update (a new fleet file's geometry as
@@ -355,6 +361,7 @@ class GroundStation:
         for key, _ in ready:
             if key.data is not None:
                 self.vehicles.service(key.data, now)
+        self._sim_now_s = self.sim_time_s()
         self._drain()
         now = time.time()
         self.vehicles.keepalive(now)
@@ -469,12 +476,16 @@ class GroundStation:
         return out
 
     def _supervise(self) -> None:
-        sim = self.sim_time_s()
-        if self.coverage_start_sim_s is None or sim - self._last_snapshot_sim < 1.0 / SNAPSHOT_RATE_HZ:
+        sim = self._sim_now_s
+        if sim - self._last_snapshot_sim < 1.0 / SNAPSHOT_RATE_HZ:
             return
         self._last_snapshot_sim = sim
         pos = self.vehicles.positions()
         sp = self.setpoints()
+        if self.recorder is not None:
+            self.recorder.fleet_snapshot(self._t_ns(sim), pos, sp)
+        if self.coverage_start_sim_s is None:
+            return
         self.record.add(sim - self.coverage_start_sim_s, pos, sp)
         if self.mission.phase != "coverage" or np.isnan(pos).any() or np.isnan(sp).any():
             self._settled_since = None

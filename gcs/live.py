@@ -23,6 +23,7 @@ from fleet.fleetfile import Fleet, load
 from fleet.zsession import ZenohUnavailableError, open_client, router_config
 from gcs import report
 from gcs.daemon import GroundStation
+from gcs.recorder import FlightRecorder
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +103,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ZenohUnavailableError as exc:
         print(f"gcs run: error: {exc}", file=sys.stderr)
         return 1
-    gs = GroundStation(fleet, session, targets, args.time_scale, bring_up=not args.no_bring_up)
+    rec = _recorder(args.record, fleet)
+    gs = GroundStation(fleet, session, targets, args.time_scale, bring_up=not args.no_bring_up, recorder=rec)
     last_print = 0.0
     try:
         while not stop.is_set():
@@ -116,6 +118,27 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _land_and_close(gs, session, 0 if gs.stage_failed is None else 1)
     except KeyboardInterrupt:
         return _land_and_close(gs, session, 130)
+    finally:
+        _close_recorder(rec)
+
+
+def _recorder(path: Path | None, fleet: Fleet) -> FlightRecorder | None:
+    if path is None:
+        return None
+    rec = FlightRecorder(path, fleet, source="live")
+    print(f"gcs: recording the flight to {path}", file=sys.stderr)
+    return rec
+
+
+def _close_recorder(rec: FlightRecorder | None) -> None:
+    if rec is not None:
+        rec.close()
+        st = rec.stats()
+        print(
+            f"gcs: flight log {rec.path}: {st['messages']} messages, {st['bytes'] / 1e6:.1f} MB"
+            + (f", {st['dropped']} not recorded" if st.get("dropped") else ""),
+            file=sys.stderr,
+        )
 
 
 def _land_and_close(gs: GroundStation, session: zenoh.Session, code: int, timeout_s: float = 90.0) -> int:
@@ -314,6 +337,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     code = 1
     session = None
     gs = None
+    rec = None
     try:
         children.start("router", "router", ["-m", "gcs", "router", *fleet_arg])
         sitl_args = [
@@ -364,7 +388,8 @@ def cmd_up(args: argparse.Namespace) -> int:
                 nice=BRIDGE_NICE,
             )
         session = open_client(fleet.zenoh.router, fleet.zenoh.config, 60.0, stop.is_set)
-        gs = GroundStation(fleet, session, targets, args.speedup)
+        rec = _recorder(args.record, fleet)
+        gs = GroundStation(fleet, session, targets, args.speedup, recorder=rec)
         last_print = 0.0
         done_reason = ""
         window: list[tuple[float, float]] = []  # (wall, cpu) from 5 s into coverage
@@ -423,6 +448,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         if session is not None:
             session.close()
         children.stop()
+        _close_recorder(rec)
 
 
 def _own_resources() -> dict:
@@ -622,6 +648,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="pick up a fleet that is already flying (no GUIDED/arm/takeoff)",
     )
+    r.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the flight (MCAP, flushed every second; review it with gcs log)",
+    )
     r.add_argument("--zenoh-timeout-s", type=float, default=30.0, help="how long to wait for the router")
     r.set_defaults(func=cmd_run)
 
@@ -647,7 +680,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     u.add_argument(
         "--json", type=Path, default=None, help="write the summary (the shape of gcs simulate's file)"
     )
-    u.add_argument("--record", type=Path, default=None, help="record the flight to this MCAP file")
+    u.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the flight (MCAP, flushed every second; review it with gcs log)",
+    )
     u.add_argument(
         "--bridges-per-process",
         default="auto",

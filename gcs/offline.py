@@ -13,7 +13,7 @@ from covernet.planning import Plan, plan
 from covernet.simulate import Flight, simulate
 from covernet.targets import Targets
 from fleet.fleetfile import Fleet, load
-from gcs import plots, report
+from gcs import plots, recorder, report
 from gcs.progress import Progress
 
 #: The agents of the paper's Fig. 6 and Fig. 7.
@@ -90,6 +90,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     report.write_json(doc, args.json)
     f = doc["flight"]
     progress.done(f"{f['duration_s']:.1f} s of flight, {f['real_time_factor']:.0f}x real time")
+    if args.record is not None:
+        stats = recorder.record_dry_run(args.record, fleet, result, targets, flight)
+        if not args.quiet:
+            print(
+                f"flight log: {stats['messages']} messages, {stats['bytes'] / 1e6:.2f} MB -> {args.record}",
+                file=sys.stderr,
+            )
     if args.plot is not None:
         written = write_plots(args.plot, fleet, result, targets, flight, args.plot_agents, args.weights_agent)
         if not args.quiet:
@@ -210,6 +217,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="ID",
         help="follower for the weights figure (default 41)",
+    )
+    s.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="write the dry run as a flight log (MCAP; review it with gcs log)",
     )
     s.set_defaults(func=cmd_simulate)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,16 +73,25 @@ class VehicleLinks:
     Args:
         fleet: the fleet file (where each vehicle listens, its system id).
         position_rate_hz: LOCAL_POSITION_NED rate to ask every vehicle for.
+        tap: called with ``(agent_id, message, "rx" | "tx")`` for every message received from
+            or sent to a vehicle (the flight recorder); with a tap every message is decoded.
     """
 
-    def __init__(self, fleet: Fleet, position_rate_hz: float = 10.0) -> None:
+    def __init__(
+        self,
+        fleet: Fleet,
+        position_rate_hz: float = 10.0,
+        tap: Callable[[int, object, str], None] | None = None,
+    ) -> None:
         self.fleet = fleet
         self.position_rate_hz = position_rate_hz
+        self.tap = tap
         self.links: list[MavConnection] = []
         self.views: list[VehicleView] = []
+        wanted = None if tap is not None else WANTED
         for v in fleet.vehicles:
             self.links.append(
-                MavConnection(f"udpout:{v.host}:{v.port}", GCS_SYSTEM_ID, GCS_COMPONENT_ID, wanted=WANTED)
+                MavConnection(f"udpout:{v.host}:{v.port}", GCS_SYSTEM_ID, GCS_COMPONENT_ID, wanted=wanted)
             )
             self.views.append(VehicleView(v.agent_id, v.system_id))
         self._last_heartbeat = -math.inf
@@ -97,6 +107,8 @@ class VehicleLinks:
         for msg in self.links[k].receive():
             if msg.get_srcSystem() != view.system_id or msg.get_srcComponent() != 1:
                 continue
+            if self.tap is not None:
+                self.tap(view.agent_id, msg, "rx")
             view.messages += 1
             view.arrivals.append(now)
             kind = msg.get_type()
@@ -135,8 +147,8 @@ class VehicleLinks:
             hb = M.MAVLink_heartbeat_message(
                 M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3
             )
-            for link in self.links:
-                link.send(hb)
+            for k in range(len(self.links)):
+                self._send(k, hb)
         for k, view in enumerate(self.views):
             if now - view.position_wall > 1.0 and now - self._rate_asked[k] > 1.0:
                 self._rate_asked[k] = now
@@ -150,7 +162,12 @@ class VehicleLinks:
     def command(self, k: int, command: int, *params: float) -> None:
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         self.views[k].acks.pop(command, None)
-        self.links[k].send(M.MAVLink_command_long_message(self.views[k].system_id, 1, command, 0, *p))
+        self._send(k, M.MAVLink_command_long_message(self.views[k].system_id, 1, command, 0, *p))
+
+    def _send(self, k: int, msg) -> None:
+        self.links[k].send(msg)
+        if self.tap is not None:
+            self.tap(self.views[k].agent_id, msg, "tx")  # packed by now: its header is filled in
 
     def set_mode(self, k: int, mode: int) -> None:
         self.command(k, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from support import REPO, Process, free_tcp_port, free_udp_base, write_fleet
 
 from covernet.planning import plan
@@ -80,7 +81,10 @@ def _gcs_up(fleet_path: Path, out: Path, log: Path, *extra: str, timeout_s: floa
 
 def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     fleet_path = _default_fleet(tmp_path)
-    doc = _gcs_up(fleet_path, tmp_path / "up.json", tmp_path / "up.log", "--until", "converged")
+    log = tmp_path / "flight.mcap"
+    doc = _gcs_up(
+        fleet_path, tmp_path / "up.json", tmp_path / "up.log", "--until", "converged", "--record", str(log)
+    )
     flight = doc["flight"]
     assert len(doc["agents"]) == 57
     assert flight["converged_0p5_s"] is not None and flight["converged_0p5_s"] <= 15.0, flight
@@ -96,6 +100,17 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     assert doc["processes"]["bridges"]["reported"] == 57
     assert doc["processes"]["bridges"]["setpoint_rate_hz_median"] > 15.0
     assert _ports_free(load(fleet_path)) == [], "gcs up left a child running"
+    # the flight log tells the same story as gcs up
+    rc, review, err = _log_summary(log)
+    assert rc == 0, err
+    assert review["complete"] is True
+    got = review["flight"]
+    assert abs(got["converged_0p5_s"] - flight["converged_0p5_s"]) <= 0.5, (got, flight)
+    assert abs(got["final_max_error_m"] - flight["final_max_error_m"]) <= 0.05
+    assert abs(got["min_separation_m"] - flight["min_separation_m"]) <= 0.25
+    finals = {a["id"]: a["final_position"] for a in review["agents"]}
+    for agent in doc["agents"]:
+        assert np.linalg.norm(np.subtract(finals[agent["id"]], agent["final_position"])) < 0.1
 
 
 def test_gcs_up_with_targets_from_a_csv_never_seen(tmp_path: Path) -> None:
@@ -150,7 +165,7 @@ class LiveFleet:
         others = ",".join(str(a) for a in range(1, 22) if a != VICTIM)
         self.start("bridges", ["-m", "agent_bridge", *fleet_arg, "--ids", others])
         self.start_victim()
-        self.start("gcs", ["-m", "gcs", "run", *fleet_arg])
+        self.start("gcs", ["-m", "gcs", "run", *fleet_arg, "--record", str(tmp / "gcs-1.mcap")])
         self.session = open_client(self.fleet.zenoh.router, None, 30.0)
 
     def start(self, name: str, args: list[str]) -> Process:
@@ -302,12 +317,48 @@ def test_a_mission_update_mid_flight_is_followed(live: LiveFleet) -> None:
     live.path.write_text(new.read_text())  # the fleet file says what the fleet flies now
 
 
+def _log_summary(path: Path) -> tuple[int, dict, str]:
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs", "log", "summary", str(path), "--json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    return out.returncode, json.loads(out.stdout) if out.returncode == 0 else {}, out.stderr
+
+
 def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet) -> None:
     old = live.status()
-    live.procs["gcs"].kill()
+    live.procs["gcs"].kill()  # SIGKILL: no landing, no closing of its flight log
+    killed_at_sim_s = old["sim_time_s"]
     live.expected_dead = {"gcs"}
     time.sleep(3.0)  # the fleet goes on covering on its own meanwhile
-    live.start("gcs", ["-m", "gcs", "run", "--fleet", str(live.path)])
+    live.start(
+        "gcs", ["-m", "gcs", "run", "--fleet", str(live.path), "--record", str(live.tmp / "gcs-2.mcap")]
+    )
+
+    # the killed gcs's log: read up to the kill (less a second), with a warning; repair makes it whole
+    rc, doc, err = _log_summary(live.tmp / "gcs-1.mcap")
+    assert rc == 0, err
+    assert doc["complete"] is False and doc["warning"]
+    assert doc["log"]["end_s"] >= killed_at_sim_s - 1.5, (doc["log"], killed_at_sim_s)
+    assert doc["flight"]["converged_0p5_s"] is not None
+    kinds = {e["kind"] for e in doc["events"]}
+    assert {"stage", "converged", "mission"} <= kinds, kinds
+    repaired = live.tmp / "gcs-1.fixed.mcap"
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs", "log", "repair", str(live.tmp / "gcs-1.mcap"), "--out", str(repaired)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    with repaired.open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        assert sum(1 for _ in reader.iter_messages()) == doc["log"]["messages"]
     live.expected_dead = set()
     s = live.wait(
         "the new gcs to take over",
@@ -333,6 +384,10 @@ def test_sigterm_lands_the_fleet(live: LiveFleet) -> None:
     log = gcs.log()
     assert "still armed" not in log
     assert "land: gcs stopping" in log
+    rc, doc, err = _log_summary(live.tmp / "gcs-2.mcap")  # closed cleanly: a complete log
+    assert rc == 0, err
+    assert doc["complete"] is True and doc["warning"] is None
+    assert any(e["text"].startswith("land") for e in doc["events"])
 
 
 def test_the_deploy_zenoh_configs_carry_a_fleet(tmp_path: Path) -> None:

@@ -1,0 +1,433 @@
+"""Reading flight logs in one streaming pass, complete or cut short, and repairing them.
+
+:class:`LogScan` walks an MCAP file record by record (chunk by chunk, never the whole file in
+memory) and yields its messages in file order. A file whose writer was killed has no summary
+and ends inside a chunk: ``mcap``'s seeking reader rejects it, so the scan reads every complete
+chunk, stops at the first record it cannot read, and reports what was cut in
+:attr:`LogScan.truncation` (its :meth:`Truncation.warning` is the line the review commands
+print). Progress by bytes read goes to stderr for files larger than :data:`PROGRESS_MIN_BYTES`.
+:func:`repair` rewrites what a scan recovers as a complete, indexed file.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from io import BytesIO
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+    Statistics,
+)
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import CompressionType, Writer
+
+from gcs.progress import Progress
+
+MAGIC = b"\x89MCAP0\r\n"
+#: Files at least this large show progress on stderr.
+PROGRESS_MIN_BYTES = 8 * 1024 * 1024
+
+
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+class _Skipped:
+    """A record read past unparsed (yielded so the scan knows the file is whole up to it)."""
+
+
+_SKIPPED = _Skipped()
+
+
+class _StreamReader(StreamReader):
+    """mcap's stream reader, skipping the message index records (16 bytes per message, which a
+    linear scan does not use) instead of parsing them."""
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode == Opcode.MESSAGE_INDEX:
+            if len(self._stream.read(length)) != length:
+                raise EOFError("the file ends inside a message index")
+            return _SKIPPED
+        return super()._read_record(opcode, length)
+
+
+def _chunk_records(chunk: Chunk, as_messages: bool) -> list:
+    """The records of a chunk: schemas and channels as mcap records, messages as
+    :class:`mcap.records.Message` (``as_messages``) or ``(channel_id, log_time, data)`` tuples
+    (the fast path: a struct over the decompressed chunk, no stream object per field)."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:  # lz4 and anything else: mcap's own way
+        return [
+            (r.channel_id, r.log_time, r.data) if isinstance(r, Message) and not as_messages else r
+            for r in breakup_chunk(chunk)
+        ]
+    out: list[Any] = []
+    append = out.append
+    off, end = 0, len(data)
+    head, msg = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    while off < end:
+        op, length = head(data, off)
+        body = off + 9
+        nxt = body + length
+        if nxt > end:
+            raise ValueError("a record runs past the end of its chunk")
+        if op == Opcode.MESSAGE:
+            cid, seq, log_time, pub_time = msg(data, body)
+            if as_messages:
+                append(
+                    Message(
+                        channel_id=cid,
+                        log_time=log_time,
+                        data=data[body + 22 : nxt],
+                        publish_time=pub_time,
+                        sequence=seq,
+                    )
+                )
+            else:
+                append((cid, log_time, data[body + 22 : nxt]))
+        elif op == Opcode.SCHEMA:
+            append(Schema.read(ReadDataStream(BytesIO(data[body:nxt]))))
+        elif op == Opcode.CHANNEL:
+            append(Channel.read(ReadDataStream(BytesIO(data[body:nxt]))))
+        off = nxt
+    return out
+
+
+_RECORD_NAMES = {
+    Opcode.CHUNK: "chunk",
+    Opcode.MESSAGE_INDEX: "message index",
+    Opcode.METADATA: "metadata record",
+    Opcode.ATTACHMENT: "attachment",
+    Opcode.DATA_END: "data end record",
+    Opcode.FOOTER: "footer",
+}
+
+
+def _record_at(f: Any, offset: int) -> str:
+    """What kind of record starts at ``offset`` (for the warning)."""
+    try:
+        f.seek(offset)
+        op = f.read(1)
+    except OSError:
+        return "record"
+    return _RECORD_NAMES.get(op[0], "record") if op else "record"
+
+
+class LogError(ValueError):
+    """A file that is not a readable flight log (missing, not MCAP); the message is one line."""
+
+
+@dataclass(frozen=True)
+class Truncation:
+    """Where a log that ends without its summary was cut.
+
+    Attributes:
+        complete_bytes: bytes of the file read as complete records.
+        dropped_bytes: bytes after them that could not be read (a partial chunk or record).
+        last_log_time_ns: the latest log time of the messages recovered (None: none).
+        data_complete: the cut fell after the data section (only the summary is damaged).
+        reason: what the reader met, e.g. ``EndOfFile``.
+    """
+
+    complete_bytes: int
+    dropped_bytes: int
+    last_log_time_ns: int | None
+    data_complete: bool
+    reason: str
+    cut_record: str = "chunk"
+
+    def warning(self, path: str | Path) -> str:
+        """One line for the operator."""
+        upto = (
+            "no message" if self.last_log_time_ns is None else f"log time {self.last_log_time_ns / 1e9:.3f} s"
+        )
+        if self.data_complete:
+            return f"warning: {path}: the summary section is damaged ({self.reason}); every message was read"
+        cut = (
+            f"{self.dropped_bytes} bytes of a partial {self.cut_record} dropped"
+            if self.dropped_bytes
+            else "it ends on a complete chunk (what was after it never reached the disk)"
+        )
+        return (
+            f"warning: {path}: the log ends without its summary (the writer crashed or was killed): "
+            f"read up to {upto}; {cut}"
+        )
+
+
+class Entry(NamedTuple):
+    """One message: its channel's topic and schema name, log time, JSON payload bytes."""
+
+    topic: str
+    schema: str
+    log_time_ns: int
+    data: bytes
+    channel_id: int
+
+
+@dataclass
+class LogScan:
+    """One pass over a log. Iterate it for its :class:`Entry` values (file order); the other
+    attributes fill in as the pass goes and are final after it.
+
+    Args:
+        path: the ``.mcap`` file.
+        progress: show progress on stderr for large files.
+
+    Raises (on iteration or :meth:`check`):
+        LogError: the file is missing, unreadable or not an MCAP file.
+    """
+
+    path: Path
+    progress: bool = False
+    header: Header | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: list[Attachment] = field(default_factory=list)
+    statistics: Statistics | None = None
+    complete: bool = False
+    truncation: Truncation | None = None
+    messages: int = 0
+    size_bytes: int = 0
+    first_log_time_ns: int | None = None
+    last_log_time_ns: int | None = None
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+
+    def check(self) -> None:
+        """Raise :class:`LogError` unless the file exists and starts like an MCAP file."""
+        p = self.path
+        try:
+            if p.is_dir():
+                raise LogError(f"{p}: is a folder, not an MCAP file")
+            with open(p, "rb") as f:
+                head = f.read(len(MAGIC))
+        except FileNotFoundError:
+            raise LogError(f"{p}: no such file") from None
+        except PermissionError:
+            raise LogError(f"{p}: permission denied") from None
+        except OSError as exc:
+            raise LogError(f"{p}: cannot read ({exc.strerror or exc})") from None
+        if len(head) == 0:
+            raise LogError(f"{p}: empty file, not an MCAP file")
+        if head != MAGIC:
+            raise LogError(f"{p}: not an MCAP file (bad magic)")
+
+    def __iter__(self) -> Iterator[Entry]:
+        channels, schemas = self.channels, self.schemas
+        names: dict[int, tuple[str, str]] = {}
+        for r in self._scan(as_messages=False):
+            if type(r) is tuple:
+                cid, log_time, data = r
+            elif isinstance(r, Message):  # a message outside any chunk (an unchunked file)
+                cid, log_time, data = r.channel_id, r.log_time, r.data
+            else:
+                continue
+            name = names.get(cid)
+            if name is None:
+                ch = channels[cid]
+                sc = schemas.get(ch.schema_id)
+                name = names[cid] = (ch.topic, sc.name if sc else "")
+            yield Entry(name[0], name[1], log_time, data, cid)
+
+    def raw(self) -> Iterator[Schema | Channel | Message | Metadata | Attachment]:
+        """The data section's records in file order: schemas and channels (once each), messages,
+        metadata and attachments; what ``gcs log repair`` copies."""
+        return self._scan(as_messages=True)
+
+    def _scan(self, as_messages: bool) -> Iterator[Any]:
+        self.check()
+        self.size_bytes = os.path.getsize(self.path)
+        bar = Progress(
+            f"reading {self.path.name}", enabled=self.progress and self.size_bytes >= PROGRESS_MIN_BYTES
+        )
+        step = max(1, self.size_bytes // 100)
+        next_report = step
+        good = 0
+        data_end = False
+        with open(self.path, "rb") as f:
+            reader = _StreamReader(f, emit_chunks=True, record_size_limit=max(1024, self.size_bytes))
+            records = reader.records
+            while True:
+                try:
+                    record = next(records)
+                    inner = _chunk_records(record, as_messages) if isinstance(record, Chunk) else (record,)
+                except StopIteration:
+                    break
+                except Exception as exc:  # a cut or damaged file: keep what was complete
+                    self.truncation = Truncation(
+                        complete_bytes=good,
+                        dropped_bytes=max(0, self.size_bytes - good),
+                        last_log_time_ns=self.last_log_time_ns,
+                        data_complete=data_end or self.complete,
+                        reason=type(exc).__name__ + (f": {exc}" if str(exc) else ""),
+                        cut_record=_record_at(f, good),
+                    )
+                    break
+                for r in inner:
+                    if type(r) is tuple:
+                        if self._count(r[0], r[1]):
+                            yield r
+                    elif self._take(r):
+                        yield r
+                if isinstance(record, DataEnd):
+                    data_end = True
+                elif isinstance(record, Footer):
+                    self.complete = True
+                good = f.tell()
+                if good >= next_report:
+                    bar(good / self.size_bytes)
+                    next_report = good + step
+        if bar.enabled:
+            bar(1.0 if self.complete or not self.size_bytes else good / self.size_bytes)
+            bar.done(f"{self.messages} messages")
+
+    def _count(self, channel_id: int, t: int) -> bool:
+        if channel_id not in self.channels:
+            return False
+        self.messages += 1
+        if self.first_log_time_ns is None or t < self.first_log_time_ns:
+            self.first_log_time_ns = t
+        if self.last_log_time_ns is None or t > self.last_log_time_ns:
+            self.last_log_time_ns = t
+        return True
+
+    def _take(self, r) -> bool:
+        """Note a record; True if it belongs to the data (a new schema or channel, a message,
+        metadata, an attachment)."""
+        if isinstance(r, Message):
+            return self._count(r.channel_id, r.log_time)
+        if isinstance(r, Schema):
+            if r.id in self.schemas:
+                return False
+            self.schemas[r.id] = r
+            return True
+        if isinstance(r, Channel):
+            if r.id in self.channels:
+                return False
+            self.channels[r.id] = r
+            return True
+        if isinstance(r, Metadata):
+            self.metadata[r.name] = dict(r.metadata)
+            return True
+        if isinstance(r, Attachment):
+            self.attachments.append(r)
+            return True
+        if isinstance(r, Statistics):
+            self.statistics = r
+        elif isinstance(r, Header):
+            self.header = r
+        return False
+
+    def entries(self) -> list[Entry]:
+        """Every message (loads them all: for small logs and tests)."""
+        return list(self)
+
+
+# ---------------------------------------------------------------------------------- repair
+
+
+def repair(src: Path, dst: Path, progress: bool = False) -> dict[str, Any]:
+    """Rewrite a log (typically one cut short) as a complete, indexed MCAP file: every record
+    the linear scan recovers, in order, plus a ``covernet.repair`` metadata record.
+
+    Raises:
+        LogError: ``src`` is not an MCAP file, or ``dst`` is ``src``.
+    """
+    if dst.resolve() == src.resolve():
+        raise LogError(f"{dst}: the repaired file must not replace the log it repairs")
+    scan = LogScan(src, progress=progress)
+    scan.check()
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    try:
+        with open(tmp, "wb") as f:
+            writer = Writer(f, compression=CompressionType.ZSTD)
+            started = False
+            for r in scan.raw():
+                if not started:
+                    _start(writer, scan)
+                    started = True
+                _copy(writer, r, schemas, channels)
+            if not started:
+                _start(writer, scan)
+            t = scan.truncation
+            writer.add_metadata(
+                "covernet.repair",
+                {
+                    "source": str(src),
+                    "source_complete": str(scan.complete).lower(),
+                    "messages": str(scan.messages),
+                    "dropped_bytes": str(t.dropped_bytes if t else 0),
+                    "last_log_time_ns": str(
+                        scan.last_log_time_ns if scan.last_log_time_ns is not None else ""
+                    ),
+                    "reason": t.reason if t else "",
+                },
+            )
+            writer.finish()
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return {
+        "messages": scan.messages,
+        "complete": scan.complete,
+        "warning": scan.truncation and scan.truncation.warning(src),
+    }
+
+
+def _start(writer: Writer, scan: LogScan) -> None:
+    h = scan.header
+    library = (
+        f"{h.library} (repaired by covernet-fleet gcs log repair)" if h else "covernet-fleet gcs log repair"
+    )
+    writer.start(profile=h.profile if h else "", library=library)
+
+
+def _copy(writer: Writer, r: Any, schemas: dict[int, int], channels: dict[int, int]) -> None:
+    if isinstance(r, Message):
+        cid = channels.get(r.channel_id)
+        if cid is not None:
+            writer.add_message(
+                channel_id=cid,
+                log_time=r.log_time,
+                data=r.data,
+                publish_time=r.publish_time,
+                sequence=r.sequence,
+            )
+    elif isinstance(r, Schema):
+        schemas[r.id] = writer.register_schema(name=r.name, encoding=r.encoding, data=r.data)
+    elif isinstance(r, Channel):
+        sid = schemas.get(r.schema_id, 0) if r.schema_id else 0
+        channels[r.id] = writer.register_channel(
+            topic=r.topic, message_encoding=r.message_encoding, schema_id=sid, metadata=dict(r.metadata)
+        )
+    elif isinstance(r, Metadata):
+        writer.add_metadata(r.name, dict(r.metadata))
+    elif isinstance(r, Attachment):
+        writer.add_attachment(
+            create_time=r.create_time, log_time=r.log_time, name=r.name, media_type=r.media_type, data=r.data
+        )

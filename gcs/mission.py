@@ -1,0 +1,56 @@
+"""The mission message the gcs publishes for a fleet file (``covernet/<fleet>/mission``)."""
+
+from __future__ import annotations
+
+from covernet.network import ROLE_FOLLOWER
+from fleet.codecs import AgentSpec, Mission
+from fleet.fleetfile import Fleet
+
+#: Zone queries widen the zone by this much, so a follower asks again only when it moves out.
+SENSOR_MARGIN_M = 5.0
+#: A neighbour state older than this (simulated seconds) is stale: the follower holds.
+STALE_AFTER_S = 0.5
+
+
+def mission_for(
+    fleet: Fleet,
+    version: int,
+    phase: str,
+    time_scale: float = 1.0,
+    sensor_margin_m: float = SENSOR_MARGIN_M,
+    stale_after_s: float = STALE_AFTER_S,
+) -> Mission:
+    """The fleet's mission: every agent's role, a follower's in-neighbours, a leader's fixed
+    target (map frame), each vehicle's system id — never a follower's desired position.
+
+    Args:
+        fleet: the fleet file.
+        version: the mission version (a new geometry gets a new one).
+        phase: ``standby``, ``coverage``, ``hold``, ``land`` or ``rtl``.
+        time_scale: simulated seconds per wall second (the sitl's speed factor).
+        sensor_margin_m, stale_after_s: see the module constants.
+    """
+    net = fleet.network
+    agents: dict[int, AgentSpec] = {}
+    for agent in range(1, net.n_agents + 1):
+        role = net.role(agent)
+        sysid = fleet.vehicle(agent).system_id
+        if role == ROLE_FOLLOWER:
+            agents[agent] = AgentSpec(agent, role, net.neighbours_of(agent), None, sysid)
+        else:
+            x, y, z = (float(c) for c in net.leader_positions[agent - 1])
+            agents[agent] = AgentSpec(agent, role, (), (x, y, z), sysid)
+    m = fleet.mission
+    return Mission(
+        fleet=fleet.name,
+        version=version,
+        phase=phase,
+        dim=m.dim,
+        altitude_m=m.altitude_m,
+        epsilon=m.epsilon,
+        setpoint_rate_hz=m.setpoint_rate_hz,
+        time_scale=time_scale,
+        sensor_margin_m=sensor_margin_m,
+        stale_after_s=stale_after_s,
+        agents=agents,
+    )
