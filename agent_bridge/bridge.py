@@ -18,8 +18,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from covernet import geometry
 from covernet.law import STATE_NAMES, FollowerLaw
+from covernet.separation import separate_one
 from fleet import frames
-from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, ZoneQuery, ZoneTargets
+from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.mavconn import MavConnection
 
 M = mavlink2
@@ -33,6 +34,8 @@ COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 REUSE_TOL_M = 1e-4
 #: No LOCAL_POSITION_NED for this long (wall seconds) and the vehicle link counts as lost.
 LINK_TIMEOUT_S = 1.0
+#: A proximity reading older than this (simulated seconds) means nobody is near any more.
+NEARBY_FRESH_S = 0.3
 #: The vehicle messages a bridge reads; the rest of the telemetry is skipped unparsed.
 WANTED = frozenset(
     {
@@ -113,6 +116,9 @@ class Bridge:
         self.neighbours: dict[int, AgentState] = {}
         self.neighbour_seen_wall: dict[int, float] = {}
         self.sensor: SensorCache | None = None
+        self.nearby: Nearby | None = None
+        self.nearby_wall = -math.inf
+        self.separation_acts = 0
         self.query_pending_since: float | None = None
         self.pos_m: np.ndarray | None = None
         self.vel_m_s = np.zeros(3)
@@ -230,6 +236,30 @@ class Bridge:
         if state.agent_id in self.in_neighbours:
             self.neighbours[state.agent_id] = state
             self.neighbour_seen_wall[state.agent_id] = now_wall
+
+    def on_nearby(self, reading: Nearby, now_wall: float) -> None:
+        self.nearby, self.nearby_wall = reading, now_wall
+
+    def separated(self, setpoint: np.ndarray, now_wall: float) -> np.ndarray:
+        """The setpoint to send: the law's, moved away from the vehicles the proximity
+        sensor reports near (``covernet.separation``); the law's when nobody is near, when the
+        mission keeps no separation, or when the last reading is older than NEARBY_FRESH_S."""
+        mission = self.mission
+        reading = self.nearby
+        if (
+            mission is None
+            or mission.separation is None
+            or reading is None
+            or self.pos_m is None
+            or (now_wall - self.nearby_wall) * mission.time_scale > NEARBY_FRESH_S
+        ):
+            return setpoint
+        out = separate_one(
+            setpoint, self.pos_m, self.vel_m_s, reading.pos_m, reading.vel_m_s, mission.separation
+        )
+        if not np.array_equal(out, setpoint):
+            self.separation_acts += 1
+        return out
 
     def on_sensor(self, query: ZoneQuery, answer: ZoneTargets) -> None:
         dim = self.mission.dim if self.mission else 2

@@ -22,7 +22,7 @@ import zenoh
 
 from agent_bridge.bridge import Bridge
 from fleet import keys
-from fleet.codecs import AgentState, CodecError, Mission, ZoneQuery, ZoneTargets
+from fleet.codecs import AgentState, CodecError, Mission, Nearby, ZoneQuery, ZoneTargets
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +63,7 @@ class BridgeHost:
         self.mission: Mission | None = None
         self._subscribers: dict[int, zenoh.Subscriber] = {}
         self._publishers: dict[tuple[str, int], zenoh.Publisher] = {}
+        self._nearby_subs: dict[int, zenoh.Subscriber] = {}
         self._tokens: dict[int, object] = {}
         self._queries: list[tuple[int | None, ZoneQuery | None, object]] = []
         mission_key = keys.mission(fleet_name) if fleet_name else f"{keys.PREFIX}/*/mission"
@@ -81,6 +82,12 @@ class BridgeHost:
         while (sample := self._mission_sub.try_recv()) is not None:
             self._guard("mission", self._mission_payload, sample.payload.to_bytes())
         now = time.time()
+        for agent_id, sub in self._nearby_subs.items():
+            newest = None
+            while (sample := sub.try_recv()) is not None:
+                newest = sample
+            if newest is not None:
+                self._guard("nearby", self._nearby_payload, newest.payload.to_bytes(), agent_id, now)
         for agent_id, sub in self._subscribers.items():
             newest = None
             while (sample := sub.try_recv()) is not None:
@@ -118,6 +125,9 @@ class BridgeHost:
 
     def _state_payload(self, payload: bytes, agent_id: int, now: float) -> None:
         self._neighbour(AgentState.decode(payload, expected_id=agent_id), now)
+
+    def _nearby_payload(self, payload: bytes, agent_id: int, now: float) -> None:
+        self.bridges[agent_id].on_nearby(Nearby.decode(payload, expected_id=agent_id), now)
 
     def _sensor_payload(self, payload: bytes, agent_id: int, query: ZoneQuery) -> None:
         self.bridges[agent_id].on_sensor(query, ZoneTargets.decode(payload))
@@ -159,6 +169,10 @@ class BridgeHost:
                 keys.agent_state(mission.fleet, j), zenoh.handlers.RingChannel(RING)
             )
         for b in self.bridges.values():
+            if b.agent_id in mission.agents and b.agent_id not in self._nearby_subs:
+                self._nearby_subs[b.agent_id] = self.session.declare_subscriber(
+                    keys.world_nearby(mission.fleet, b.agent_id), zenoh.handlers.RingChannel(2)
+                )
             if b.agent_id in mission.agents and b.agent_id not in self._tokens:
                 self._tokens[b.agent_id] = self.session.liveliness().declare_token(
                     keys.alive(mission.fleet, "bridge", str(b.agent_id))
@@ -249,6 +263,8 @@ class BridgeHost:
 
     def _decide(self, b: Bridge, now: float) -> None:
         setpoint, query = b.decide(now)
+        if setpoint is not None and b.status == "active":
+            setpoint = b.separated(setpoint, now)
         if b.mission is not None and b.mission.phase in ("coverage", "hold") and b.link_ok(now):
             st = b.stats
             st.due += 1

@@ -13,6 +13,7 @@ from covernet.gains import Gains, discretize
 from covernet.law import FleetLaw
 from covernet.network import Network
 from covernet.regeneration import Regenerator
+from covernet.separation import SeparationParams, separate_fleet
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 
@@ -52,6 +53,7 @@ def simulate(
     resolution: int = 6,
     progress: Callable[[float], None] | None = None,
     follower_gains: Gains | None = None,
+    separation: SeparationParams | None = None,
 ) -> Flight:
     """Fly the fleet in process, with no network.
 
@@ -66,6 +68,8 @@ def simulate(
         progress: called with the fraction done, about every 2 % of the run.
         follower_gains: the followers' gains when they differ from the leaders' (the paper's
             gains are per agent, ``K_j = diag(k_j,i)``).
+        separation: keep vehicles apart (:mod:`covernet.separation`, each agent seeing the
+            vehicles within its sensor's range); None flies the paper's law as written.
 
     Returns:
         The :class:`Flight`, ``T = duration * rate + 1`` samples.
@@ -92,6 +96,8 @@ def simulate(
     every = max(1, steps // 50)
     for k in range(steps + 1):
         setpoints, w, count, zstate = law.decide(state[0], network.leader_positions)
+        if separation is not None:
+            setpoints = separate_fleet(setpoints, state[0], state[1], separation)
         rec_pos[k] = state[0]
         rec_set[k] = setpoints
         rec_w[k] = w

@@ -20,11 +20,12 @@ from __future__ import annotations
 import json
 import math
 import struct
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from covernet.separation import SeparationParams
 from fleet.errors import FleetError
 
 #: Largest payload a decoder accepts, bytes (a 10^6-target answer is 32 MB).
@@ -189,6 +190,8 @@ class ZoneTargets:
 # ------------------------------------------------------------------------------------ mission
 
 MISSION_FORMAT = "covernet.mission/1"
+#: Vehicles one proximity report may hold.
+MAX_NEARBY = 256
 PHASES = ("standby", "coverage", "hold", "land", "rtl")
 
 
@@ -224,6 +227,8 @@ class Mission:
         sensor_margin_m: how far zone queries widen the zone (a cache against re-querying).
         stale_after_s: a neighbour state older than this (simulated seconds) is stale.
         agents: every agent's spec, by id.
+        separation: how bridges keep their vehicles apart, from what the proximity sensor
+            (``world/nearby/<id>``) reports; None: the paper's law as written.
     """
 
     fleet: str
@@ -237,6 +242,7 @@ class Mission:
     sensor_margin_m: float
     stale_after_s: float
     agents: dict[int, AgentSpec]
+    separation: SeparationParams | None = None
 
     def encode(self) -> bytes:
         agents = {}
@@ -261,6 +267,8 @@ class Mission:
             "stale_after_s": self.stale_after_s,
             "agents": agents,
         }
+        if self.separation is not None:
+            doc["separation"] = asdict(self.separation)
         return json.dumps(doc, separators=(",", ":")).encode()
 
     @staticmethod
@@ -324,12 +332,25 @@ class Mission:
             sensor_margin_m=_number(doc, "sensor_margin_m", 0.0),
             stale_after_s=_positive(doc, "stale_after_s", 3600.0),
             agents=agents,
+            separation=_separation(doc.get("separation")),
         )
 
     def with_phase(self, phase: str) -> Mission:
         if phase not in PHASES:
             raise ValueError(f"phase must be one of {PHASES}")
         return replace(self, phase=phase)
+
+
+def _separation(raw: Any) -> SeparationParams | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise CodecError("separation: not a table")
+    names = ("min_m", "margin_m", "horizon_s", "gain", "brake_m_s2", "sense_m")
+    try:
+        return SeparationParams(**{k: _number(raw, k, limit=1000.0) for k in names})
+    except ValueError as exc:
+        raise CodecError(str(exc)) from None
 
 
 def _count(doc: dict[str, Any], key: str) -> int:
@@ -487,3 +508,44 @@ class Coverage:
             _number(doc, "latency_ms", 0.0, limit=1e9),
             _count(doc, "sent"),
         )
+
+
+# ----------------------------------------------------------------------------- proximity
+
+
+@dataclass(frozen=True)
+class Nearby:
+    """What an agent's proximity sensor reports (``world/nearby/<id>``): the other vehicles
+    within its range, map frame.
+
+    Attributes:
+        agent_id: whose sensor.
+        sim_time_s: the simulation clock of the reading.
+        pos_m, vel_m_s: ``(M, 3)`` positions and velocities of the vehicles seen.
+    """
+
+    agent_id: int
+    sim_time_s: float
+    pos_m: np.ndarray
+    vel_m_s: np.ndarray
+
+    def encode(self) -> bytes:
+        rows = ",".join(
+            f"[{p[0]:.3f},{p[1]:.3f},{p[2]:.3f},{v[0]:.3f},{v[1]:.3f},{v[2]:.3f}]"
+            for p, v in zip(self.pos_m, self.vel_m_s, strict=True)
+        )
+        return f'{{"id":{self.agent_id:d},"t":{self.sim_time_s:.6f},"vehicles":[{rows}]}}'.encode()
+
+    @staticmethod
+    def decode(payload: bytes, expected_id: int | None = None) -> Nearby:
+        doc = _json(payload)
+        agent_id = doc.get("id")
+        if isinstance(agent_id, bool) or not isinstance(agent_id, int) or agent_id < 1:
+            raise CodecError("id: not an agent id")
+        if expected_id is not None and agent_id != expected_id:
+            raise CodecError(f"id: {agent_id} on agent {expected_id}'s key")
+        raw = doc.get("vehicles")
+        if not isinstance(raw, list) or len(raw) > MAX_NEARBY:
+            raise CodecError(f"vehicles: a list of at most {MAX_NEARBY} vehicles")
+        rows = _points(raw, "vehicles", (6,)) if raw else np.zeros((0, 6))
+        return Nearby(agent_id, _number(doc, "t", limit=1e10), rows[:, :3], rows[:, 3:])

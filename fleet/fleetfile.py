@@ -8,7 +8,9 @@ flown. Every error is one line naming the file and the field, e.g.
     [fleet]      name
     [mission]    boundary, core, layers, altitude_m, epsilon, centroid, setpoint_rate_hz,
                  regeneration_sigma_m, regeneration_resolution, faces (n = 3),
-                 pole | poles | gains, and [mission.leaders] / [mission.followers] overrides
+                 pole | poles | gains, and [mission.leaders] / [mission.followers] overrides,
+                 [mission.separation] enabled, min_m, margin_m, horizon_s, gain, brake_m_s2,
+                 sense_m
     [vehicles]   spawn ("grid" | "list"), spacing_m, origin, mavlink_host, mavlink_base_port,
                  mavlink_port_stride, [[vehicles.vehicle]] per-vehicle overrides
     [world]      targets (built-in shape or CSV path), count, seed, home
@@ -31,6 +33,7 @@ from covernet.errors import CovernetError, GainError
 from covernet.gains import Gains, gains_from_poles
 from covernet.layout import grid_positions, reference_grid
 from covernet.network import Network, build_network
+from covernet.separation import SeparationParams
 from covernet.targets import BUILTIN_SHAPES, Targets, builtin, load_csv
 from fleet.errors import FleetFileError
 
@@ -60,6 +63,8 @@ class Mission:
         leader_gains, follower_gains: the tracking law's gains.
         regeneration_sigma_m, regeneration_resolution: of the empty-zone regeneration.
         faces: ``(F, 3)`` 0-based boundary triangles for n = 3 (None: convex hull).
+        separation: how vehicles keep apart (:mod:`covernet.separation`); None flies the
+            paper's law as written (``[mission.separation] enabled = false``).
     """
 
     boundary: np.ndarray
@@ -74,6 +79,7 @@ class Mission:
     regeneration_sigma_m: float
     regeneration_resolution: int
     faces: np.ndarray | None
+    separation: SeparationParams | None = None
 
     @property
     def dim(self) -> int:
@@ -338,6 +344,7 @@ def _mission(path: Path, data: Any) -> Mission:
         sub = _Table(path, f"mission.{role}", t.get(role, {}, "table"))
         subtables[role] = _gains(sub, base or DEFAULT_GAINS[role])
         sub.finish()
+    separation = _separation(_Table(path, "mission.separation", t.get("separation", {}, "table")))
     t.finish()
     return Mission(
         boundary=boundary,
@@ -352,7 +359,29 @@ def _mission(path: Path, data: Any) -> Mission:
         regeneration_sigma_m=sigma,
         regeneration_resolution=int(resolution),
         faces=faces,
+        separation=separation,
     )
+
+
+def _separation(t: _Table) -> SeparationParams | None:
+    enabled = t.get("enabled", True)
+    if not isinstance(enabled, bool):
+        t.fail("enabled", f"must be true or false (got {enabled!r})")
+    d = SeparationParams()
+    values = {
+        "min_m": t.positive("min_m", d.min_m),
+        "margin_m": t.get("margin_m", d.margin_m, "float"),
+        "horizon_s": t.get("horizon_s", d.horizon_s, "float"),
+        "gain": t.positive("gain", d.gain),
+        "brake_m_s2": t.positive("brake_m_s2", d.brake_m_s2),
+        "sense_m": t.positive("sense_m", d.sense_m),
+    }
+    t.finish()
+    try:
+        params = SeparationParams(**{k: float(v) for k, v in values.items()})
+    except ValueError as exc:
+        t.fail(None, str(exc).removeprefix("separation: "))
+    return params if enabled else None
 
 
 def _network(path: Path, mission: Mission) -> Network:

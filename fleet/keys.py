@@ -46,6 +46,11 @@ def world_targets(fleet: str) -> str:
     return f"{fleet_root(fleet)}/world/targets"
 
 
+def world_nearby(fleet: str, agent_id: int) -> str:
+    """Agent ``agent_id``'s proximity sensor: the vehicles near it (the sitl publishes)."""
+    return f"{fleet_root(fleet)}/world/nearby/{agent_id}"
+
+
 def gcs_status(fleet: str) -> str:
     return f"{fleet_root(fleet)}/gcs/status"
 

@@ -528,6 +528,7 @@ def _stats_files(work: Path, n: int) -> dict:
             "reaction_ms_p99": round(float(np.percentile(react, 99)), 3) if len(react) else None,
             "sensor_queries": sum(b["queries"] for b in bridges),
             "stale_holds": sum(b["stale_events"] for b in bridges),
+            "separation_acts": sum(b.get("separation_acts", 0) for b in bridges),
         }
     return out
 

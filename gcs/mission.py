@@ -53,4 +53,5 @@ def mission_for(
         sensor_margin_m=sensor_margin_m,
         stale_after_s=stale_after_s,
         agents=agents,
+        separation=m.separation,
     )

@@ -85,6 +85,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         resolution=m.regeneration_resolution,
         progress=progress,
         follower_gains=m.follower_gains,
+        separation=m.separation,
     )
     doc = report.simulate_document(fleet, result, targets, plan_elapsed, flight, m.setpoint_rate_hz)
     report.write_json(doc, args.json)

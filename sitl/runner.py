@@ -4,6 +4,7 @@ factor, serving MAVLink between steps and the world sensor on Zenoh."""
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import threading
 import time
@@ -14,12 +15,15 @@ from fleet.fleetfile import Fleet
 from fleet.zsession import open_client
 from sitl.server import VehicleServer
 from sitl.simulator import FleetSim
-from sitl.world import SensorService, World
+from sitl.world import ProximityService, SensorService, World
 
 log = logging.getLogger(__name__)
 
 #: Seconds between status lines in the log.
 STATUS_PERIOD_S = 10.0
+#: Proximity readings per simulated second, and the height above which a vehicle senses.
+NEARBY_RATE_HZ = 10.0
+AIRBORNE_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,7 @@ class Sitl:
         self.server = VehicleServer(self.sim, signing_keys)
         self.session = None
         self.sensor: SensorService | None = None
+        self.proximity: ProximityService | None = None
         self.token = None
         self.overruns = 0
         self.steps = 0
@@ -67,6 +72,10 @@ class Sitl:
             f.zenoh.router, f.zenoh.config, self.options.zenoh_timeout_s, self.stop_event.is_set
         )
         self.sensor = SensorService(self.session, f.name, world)
+        sep = f.mission.separation
+        if sep is not None:
+            ids = [v.agent_id for v in f.vehicles]
+            self.proximity = ProximityService(self.session, f.name, ids, sep.sense_m)
         self.token = self.session.liveliness().declare_token(keys.alive(f.name, "sitl"))
         log.info("world sensor: %d targets (%s) behind %s", len(targets), targets.name, self.sensor.key)
 
@@ -79,6 +88,7 @@ class Sitl:
         self._sim_at_start = sim.time_s
         last_status = next_wall
         last_expiry = next_wall
+        last_nearby_s = -math.inf
         v0, vn = self.fleet.vehicles[0], self.fleet.vehicles[-1]
         log.info(
             "sitl: %d vehicles (%s physics at %.0f Hz, %.3gx real time) on udp %s:%d..%d",
@@ -105,6 +115,10 @@ class Sitl:
                 # too far behind to catch up: drop the backlog rather than run in a burst
                 self.overruns += 1
                 next_wall = now
+            if self.proximity is not None and sim.time_s - last_nearby_s >= 1.0 / NEARBY_RATE_HZ:
+                last_nearby_s = sim.time_s
+                dyn = sim.dynamics
+                self.proximity.publish(sim.time_s, dyn.pos_m, dyn.vel_m_s, dyn.pos_m[:, 2] > AIRBORNE_M)
             if now - last_expiry > 1.0:
                 self.server.expire_clients()
                 last_expiry = now
@@ -160,6 +174,8 @@ class Sitl:
     def close(self) -> None:
         if self.sensor is not None:
             self.sensor.close()
+        if self.proximity is not None:
+            self.proximity.close()
         if self.token is not None:
             try:
                 self.token.undeclare()

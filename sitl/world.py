@@ -1,5 +1,6 @@
-"""The world: the targets no agent is given, and the simulated onboard sensor that sees those
-inside a zone (the ``world/targets`` queryable)."""
+"""The world: the targets no agent is given, the simulated onboard sensor that sees those
+inside a zone (the ``world/targets`` queryable), and every vehicle's proximity sensor
+(``world/nearby/<id>``)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from covernet import geometry
 from covernet.regeneration import Regenerator
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 from fleet import keys
-from fleet.codecs import CodecError, ZoneQuery, ZoneTargets
+from fleet.codecs import CodecError, Nearby, ZoneQuery, ZoneTargets
 
 log = logging.getLogger(__name__)
 
@@ -125,3 +127,66 @@ class SensorService:
             self._queryable.undeclare()
         except Exception:
             pass
+
+
+class ProximityService:
+    """Every vehicle's proximity sensor (an ADS-B In or Remote ID receiver, a detect-and-avoid
+    radar): ``world/nearby/<id>`` carries the vehicles within ``sense_m`` horizontally and
+    ``band_m`` vertically of agent ``id``, published only while it has any (a report older
+    than a few tenths of a second means nobody is near).
+
+    Args:
+        session: an open Zenoh session.
+        fleet_name: the fleet's name (the key prefix).
+        agent_ids: ``(N,)`` the agent each vehicle index flies.
+        sense_m: horizontal range.
+        band_m: vertical band (vehicles above or below it do not share the altitude).
+    """
+
+    def __init__(
+        self, session, fleet_name: str, agent_ids: list[int], sense_m: float, band_m: float = 2.0
+    ) -> None:
+        self.session = session
+        self.fleet_name = fleet_name
+        self.agent_ids = agent_ids
+        self.sense_m = sense_m
+        self.band_m = band_m
+        self.reports = 0
+        self._publishers: dict[int, object] = {}
+
+    def publish(self, sim_time_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, airborne: np.ndarray) -> int:
+        """One reading for every airborne vehicle with someone near. Returns reports sent.
+
+        Args:
+            pos_m, vel_m_s: ``(N, 3)`` map frame; airborne: ``(N,)`` bool.
+        """
+        idx = np.flatnonzero(airborne)
+        if len(idx) < 2:
+            return 0
+        tree = cKDTree(pos_m[idx, :2])
+        pairs = tree.query_pairs(self.sense_m, output_type="ndarray")
+        if len(pairs) == 0:
+            return 0
+        a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+        same = np.abs(pos_m[a, 2] - pos_m[b, 2]) <= self.band_m
+        near: dict[int, list[int]] = {}
+        for i, j in zip(a[same].tolist(), b[same].tolist(), strict=True):
+            near.setdefault(i, []).append(j)
+            near.setdefault(j, []).append(i)
+        for i, js in near.items():
+            agent = self.agent_ids[i]
+            pub = self._publishers.get(agent)
+            if pub is None:
+                pub = self._publishers[agent] = self.session.declare_publisher(
+                    keys.world_nearby(self.fleet_name, agent), express=True
+                )
+            pub.put(Nearby(agent, sim_time_s, pos_m[js], vel_m_s[js]).encode())
+        self.reports += len(near)
+        return len(near)
+
+    def close(self) -> None:
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass

@@ -92,7 +92,8 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     for agent in doc["agents"]:
         err = np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"]))
         assert err < 0.5, (agent["id"], err)
-    assert flight["min_separation_m"] > 0.0
+    assert flight["min_separation_m"] >= 1.0  # the fleet file's [mission.separation]
+    assert doc["processes"]["bridges"]["separation_acts"] > 0
     kinds = doc["resources"]["by_kind"]
     assert set(kinds) == {"router", "sitl", "agent-bridge", "gcs"}
     assert all(e["cpu_s"] > 0 and e["peak_rss_mb_max"] > 10 for e in kinds.values())
@@ -422,6 +423,9 @@ def test_the_deploy_zenoh_configs_carry_a_fleet(tmp_path: Path) -> None:
         a.close()
         b.close()
         assert got and got[0] == b"hello"
+        end = time.monotonic() + 10.0  # the router logs right after it listens; it may lag a little
+        while f"tcp/127.0.0.1:{port}" not in router.log() and time.monotonic() < end:
+            time.sleep(0.1)
         assert f"tcp/127.0.0.1:{port}" in router.log()
     finally:
         assert router.stop() == 0

@@ -1,0 +1,111 @@
+"""Separation (covernet/separation.py): the setpoint correction and the dry runs it keeps apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from support import REPO
+
+from covernet import metrics
+from covernet.planning import plan
+from covernet.separation import SeparationParams, separate_fleet, separate_one
+from covernet.simulate import simulate
+from covernet.targets import Targets
+from fleet.fleetfile import builtin_for, load
+
+P = SeparationParams()
+
+
+def test_nobody_near_leaves_the_law_s_setpoint() -> None:
+    sp = np.array([30.0, -4.0, 10.0])
+    out = separate_one(
+        sp, np.zeros(3), np.zeros(3), np.array([[P.sense_m + 1, 0, 10.0]]), np.zeros((1, 3)), P
+    )
+    assert np.array_equal(out, sp)
+    assert np.array_equal(
+        separate_one(sp, np.zeros(3), np.zeros(3), np.zeros((0, 3)), np.zeros((0, 3)), P), sp
+    )
+
+
+def test_a_setpoint_through_a_close_vehicle_is_turned_away_keeping_its_sideways_part() -> None:
+    pos = np.array([0.0, 0.0, 10.0])
+    other = np.array([[1.1, 0.0, 10.0]])  # just east, inside min + margin
+    sp = np.array([20.0, 5.0, 10.0])  # the law wants to go east, through it
+    out = separate_one(sp, pos, np.zeros(3), other, np.zeros((1, 3)), P)
+    assert out[0] < pos[0]  # no longer towards the other vehicle
+    assert out[1] == pytest.approx(5.0)  # the sideways part is kept: they slide past
+    assert out[2] == 10.0
+
+
+def test_closing_fast_acts_from_further_away() -> None:
+    pos, sp = np.array([0.0, 0.0, 10.0]), np.array([20.0, 0.0, 10.0])
+    other = np.array([[3.0, 0.0, 10.0]])
+    slow = separate_one(sp, pos, np.array([0.2, 0, 0]), other, np.zeros((1, 3)), P)
+    fast = separate_one(sp, pos, np.array([4.0, 0, 0]), other, np.zeros((1, 3)), P)
+    assert np.array_equal(slow, sp)  # 3 m apart, barely closing: nothing to do
+    assert fast[0] < 0.0  # 3 m apart closing at 4 m/s: brake
+
+
+def test_the_fleet_version_is_each_agent_s_own() -> None:
+    rng = np.random.default_rng(3)
+    pos = np.column_stack([rng.uniform(-6, 6, (12, 2)), np.full(12, 10.0)])
+    vel = rng.normal(0, 1, (12, 3))
+    sp = pos + rng.normal(0, 8, (12, 3))
+    out = separate_fleet(sp, pos, vel, P)
+    for i in range(12):
+        d = np.hypot(*(pos[:, :2] - pos[i, :2]).T)
+        near = (d <= P.sense_m) & (np.arange(12) != i)
+        assert np.allclose(out[i], separate_one(sp[i], pos[i], vel[i], pos[near], vel[near], P))
+
+
+def test_bad_parameters_are_refused() -> None:
+    with pytest.raises(ValueError):
+        SeparationParams(min_m=0.0)
+    with pytest.raises(ValueError):
+        SeparationParams(min_m=1.0, margin_m=0.2, sense_m=1.1)
+
+
+def _dry_run(targets: Targets, separation: SeparationParams | None):
+    fleet = load(REPO / "deploy" / "fleet.toml")
+    m = fleet.mission
+    p = plan(fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution)
+    flight = simulate(
+        fleet.network,
+        targets,
+        m.leader_gains,
+        fleet.spawn_positions(),
+        duration_s=20.0,
+        rate_hz=m.setpoint_rate_hz,
+        epsilon=m.epsilon,
+        sigma_m=m.regeneration_sigma_m,
+        resolution=m.regeneration_resolution,
+        follower_gains=m.follower_gains,
+        separation=separation,
+    )
+    err = metrics.max_error(flight.positions, p.desired_positions)
+    sep = metrics.min_separation(flight.t_s, flight.positions, horizontal=True)
+    return metrics.settle_time(flight.t_s, err, 0.5), sep.distance_m
+
+
+@pytest.mark.parametrize("shape", ["ellipse", "circles", "triangle", "random"])
+def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> None:
+    fleet = load(REPO / "deploy" / "fleet.toml")
+    assert fleet.mission.separation == SeparationParams()  # the fleet file's defaults
+    if shape == "random":
+        rng = np.random.default_rng(11)
+        targets = Targets(
+            np.column_stack([rng.uniform(-45, 45, (400, 2)), np.zeros(400)]), rng.uniform(0.1, 1, 400)
+        )
+    else:
+        targets = builtin_for(shape, fleet.mission, fleet.network, 500, 1)
+    settle_s, min_sep_m = _dry_run(targets, fleet.mission.separation)
+    assert min_sep_m >= 1.0, f"{shape}: {min_sep_m:.3f} m"
+    assert settle_s is not None and settle_s <= 15.0, f"{shape}: {settle_s}"
+
+
+def test_the_law_as_written_comes_too_close_on_circles() -> None:
+    """What the separation is for: the paper's law alone passes within 0.2 m of a vehicle."""
+    fleet = load(REPO / "deploy" / "fleet.toml")
+    targets = builtin_for("circles", fleet.mission, fleet.network, 500, 1)
+    _, min_sep_m = _dry_run(targets, None)
+    assert min_sep_m < 0.5
