@@ -105,10 +105,18 @@ class Bridge:
         system_id: the vehicle's MAVLink system id if known (else learned from its heartbeat).
     """
 
-    def __init__(self, agent_id: int, mavlink_url: str, system_id: int | None = None) -> None:
+    def __init__(
+        self, agent_id: int, mavlink_url: str, system_id: int | None = None, signing_key: bytes | None = None
+    ) -> None:
         self.agent_id = agent_id
         self.url = mavlink_url
-        self.link = MavConnection(mavlink_url, system_id or agent_id % 255 or 1, COMPONENT_ID, wanted=WANTED)
+        self.link = MavConnection(
+            mavlink_url,
+            system_id or agent_id % 255 or 1,
+            COMPONENT_ID,
+            signing_key=signing_key,
+            wanted=WANTED,
+        )
         self.vehicle_sysid = system_id
         self.mission: Mission | None = None
         self.spec: AgentSpec | None = None

@@ -20,6 +20,7 @@ from agent_bridge.bridge import Bridge
 from agent_bridge.host import BridgeHost
 from fleet.errors import FleetError
 from fleet.mavconn import MavlinkUrlError, parse_url
+from fleet.signing import read_key_file
 from fleet.zsession import ZenohUnavailableError, open_client
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -112,6 +113,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--zenoh-timeout-s", type=float, default=60.0, help="how long to wait for the router (default 60 s)"
     )
     parser.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="sign the MAVLink link with this key (64 hex digits; with --fleet, the fleet file's "
+        "[vehicles] signing_key_file is the default)",
+    )
+    parser.add_argument(
         "--stats-json", type=Path, default=None, help="on exit, write each bridge's counts and latencies here"
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -151,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                 for i in args.ids
             ]
             config = args.zenoh or fleet.zenoh.config
+            key = fleet.signing_key
         else:
             if args.id is None or args.mavlink is None:
                 parser.error("give --id and --mavlink (or --fleet and --ids)")
@@ -159,10 +169,13 @@ def main(argv: list[str] | None = None) -> int:
             parse_url(args.mavlink)
             specs = [(args.id, args.mavlink, None)]
             config = args.zenoh
+            key = None
         if config is not None and not Path(config).is_file():
             print(f"agent-bridge: error: --zenoh: {config} is not a readable file", file=sys.stderr)
             return 2
-        bridges = [Bridge(agent_id, url, sysid) for agent_id, url, sysid in specs]
+        if args.signing_key_file is not None:
+            key = read_key_file(args.signing_key_file)
+        bridges = [Bridge(agent_id, url, sysid, key) for agent_id, url, sysid in specs]
     except MavlinkUrlError as exc:
         print(f"agent-bridge: error: --mavlink: {exc}", file=sys.stderr)
         return 2

@@ -12,6 +12,7 @@ flown. Every error is one line naming the file and the field, e.g.
                  [mission.separation] enabled, min_m, margin_m, horizon_s, gain, brake_m_s2,
                  sense_m
     [vehicles]   spawn ("grid" | "list"), spacing_m, origin, mavlink_host, mavlink_base_port,
+                 signing_key_file (a MAVLink 2 key in its own file),
                  mavlink_port_stride, [[vehicles.vehicle]] per-vehicle overrides
     [world]      targets (built-in shape or CSV path), count, seed, home
     [zenoh]      router, config
@@ -36,6 +37,7 @@ from covernet.network import Network, build_network
 from covernet.separation import SeparationParams
 from covernet.targets import BUILTIN_SHAPES, Targets, builtin, load_csv
 from fleet.errors import FleetFileError
+from fleet.signing import SigningKeyError, read_key_file
 
 #: The built-in default mission, shipped with the repository.
 DEFAULT_FLEET_PATH = Path(__file__).resolve().parent.parent / "deploy" / "fleet.toml"
@@ -137,6 +139,10 @@ class Fleet:
     world: World
     zenoh: ZenohSettings
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
+    #: The MAVLink 2 signing key of every vehicle link (``[vehicles] signing_key_file``), or None.
+    signing_key: bytes | None = field(repr=False, default=None)
+    #: Where that key was read from.
+    signing_key_path: Path | None = None
 
     def vehicle(self, agent_id: int) -> Vehicle:
         return self.vehicles[agent_id - 1]
@@ -404,8 +410,27 @@ def _port(t: _Table, key: str, default: int) -> int:
     return int(port)
 
 
+def _signing_key(path: Path, data: dict[str, Any]) -> tuple[bytes | None, Path | None]:
+    """``signing_key_file``: the key is read from its own file (relative to the fleet file)."""
+    t = _Table(path, "vehicles", data)
+    if t.has("signing_key"):
+        t.fail("signing_key", "never put the key in the fleet file: name a file with signing_key_file")
+    name = t.get("signing_key_file", None, "any")
+    if name is None:
+        return None, None
+    if not isinstance(name, str) or not name:
+        t.fail("signing_key_file", "must be the path of a key file")
+    key_path = (path.parent / name).resolve()
+    try:
+        return read_key_file(key_path), key_path
+    except SigningKeyError as exc:
+        t.fail("signing_key_file", str(exc))
+    raise AssertionError("unreachable")
+
+
 def _vehicles(path: Path, data: Any, network: Network) -> tuple[Vehicle, ...]:
     t = _Table(path, "vehicles", data)
+    t.used.add("signing_key_file")
     count = network.n_agents
     spawn = t.get("spawn", "grid", "str")
     if spawn not in ("grid", "list"):
@@ -564,12 +589,14 @@ def load(path: str | Path | None = None) -> Fleet:
     fleet_t.finish()
     mission = _mission(path, top.get("mission", kind="table"))
     network = _network(path, mission)
-    vehicles = _vehicles(path, top.get("vehicles", {}, "table"), network)
+    vehicles_table = top.get("vehicles", {}, "table")
+    signing_key, signing_key_path = _signing_key(path, vehicles_table)
+    vehicles = _vehicles(path, vehicles_table, network)
     world = _world(path, top.get("world", {}, "table"), mission.dim)
     zenoh = _zenoh(path, top.get("zenoh", {}, "table"))
     for key in sorted(set(raw) - top.used):
         raise FleetFileError(f"{path}: {key}: is not a known table")
-    return Fleet(path, name, mission, network, vehicles, world, zenoh, raw)
+    return Fleet(path, name, mission, network, vehicles, world, zenoh, raw, signing_key, signing_key_path)
 
 
 def polygon_inradius(boundary: np.ndarray, core: np.ndarray) -> float:

@@ -371,6 +371,8 @@ def cmd_up(args: argparse.Namespace) -> int:
                 ]
             else:
                 where = ["--fleet", str(fleet.path), "--ids", f"{group[0]}-{group[-1]}"]
+            if fleet.signing_key_path is not None:
+                where += ["--signing-key-file", str(fleet.signing_key_path)]
             children.start(
                 "agent-bridge",
                 name,

@@ -91,7 +91,13 @@ class VehicleLinks:
         wanted = None if tap is not None else WANTED
         for v in fleet.vehicles:
             self.links.append(
-                MavConnection(f"udpout:{v.host}:{v.port}", GCS_SYSTEM_ID, GCS_COMPONENT_ID, wanted=wanted)
+                MavConnection(
+                    f"udpout:{v.host}:{v.port}",
+                    GCS_SYSTEM_ID,
+                    GCS_COMPONENT_ID,
+                    signing_key=fleet.signing_key,
+                    wanted=wanted,
+                )
             )
             self.views.append(VehicleView(v.agent_id, v.system_id))
         self._last_heartbeat = -math.inf

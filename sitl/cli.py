@@ -85,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         options = SitlOptions(
             args.physics, args.rate_hz, args.speedup, not args.no_world, args.targets, args.zenoh_timeout_s
         )
-        sitl = Sitl(fleet, options)
+        keys = [fleet.signing_key] * len(fleet.vehicles) if fleet.signing_key is not None else None
+        sitl = Sitl(fleet, options, keys)
     except (FleetError, CovernetError) as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2

@@ -378,6 +378,23 @@ def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet)
     assert not any("disarmed" in e["text"] for e in s["events"])
 
 
+def test_a_restarted_router_is_found_again_by_everyone(live: LiveFleet) -> None:
+    router = live.procs["router"]
+    router.kill()  # SIGKILL by PID: every session loses its link at once
+    live.expected_dead = {"router"}
+    time.sleep(2.0)
+    live.start("router", ["-m", "gcs", "router", "--fleet", str(live.path)])
+    live.expected_dead = set()
+    # the vehicles fly on meanwhile: no setpoints for up to the guided timeout, then they hold
+    s = live.wait(
+        "bridges, sitl and gcs to reconnect and cover again",
+        lambda s: all(r["bridge"] == "active" and r["armed"] for r in s["agents"]) and _all_near_plan(s),
+        45.0,
+    )
+    assert s["stage"] == "flying" and s["phase"] == "coverage"
+    assert all(r["zone"] is not None for r in s["agents"] if r["role"] == "follower")
+
+
 def test_sigterm_lands_the_fleet(live: LiveFleet) -> None:
     gcs = live.procs["gcs"]
     rc = gcs.stop(timeout_s=90.0)  # SIGTERM: land every vehicle, wait for them to disarm
