@@ -278,8 +278,9 @@ class Bridge:
 
     # -------------------------------------------------------------------------------- tick
 
-    def own_state(self, now_wall: float) -> AgentState | None:
-        """The state to publish this tick (None before the vehicle's first position)."""
+    def own_state(self, now_wall: float, rejected_elsewhere: int = 0) -> AgentState | None:
+        """The state to publish this tick (None before the vehicle's first position);
+        ``rejected_elsewhere``: payloads its host refused, added to its link's own count."""
         if self.pos_m is None:
             return None
         status = self.status
@@ -287,7 +288,14 @@ class Bridge:
             status = "link-lost"
         version = self.mission.version if self.mission else 0
         return AgentState(
-            self.agent_id, version, self.sim_time_s, now_wall, tuple(self.pos_m), tuple(self.vel_m_s), status
+            self.agent_id,
+            version,
+            self.sim_time_s,
+            now_wall,
+            tuple(self.pos_m),
+            tuple(self.vel_m_s),
+            status,
+            rejected_elsewhere + self.link.link.stats.rejected,
         )
 
     def neighbours_fresh(self, tick_wall: float) -> bool:

@@ -42,7 +42,7 @@ MISSION_RETRY_S = 1.0
 #: Coverage reports every this many ticks (states go every tick).
 COVERAGE_EVERY = 4
 #: Samples a neighbour's ring channel keeps (only the newest matters).
-RING = 4
+RING = 16
 
 
 class BridgeHost:
@@ -83,17 +83,9 @@ class BridgeHost:
             self._guard("mission", self._mission_payload, sample.payload.to_bytes())
         now = time.time()
         for agent_id, sub in self._nearby_subs.items():
-            newest = None
-            while (sample := sub.try_recv()) is not None:
-                newest = sample
-            if newest is not None:
-                self._guard("nearby", self._nearby_payload, newest.payload.to_bytes(), agent_id, now)
+            self._newest_valid(sub, "nearby", self._nearby_payload, agent_id, now)
         for agent_id, sub in self._subscribers.items():
-            newest = None
-            while (sample := sub.try_recv()) is not None:
-                newest = sample
-            if newest is not None:
-                self._guard("state", self._state_payload, newest.payload.to_bytes(), agent_id, now)
+            self._newest_valid(sub, "state", self._state_payload, agent_id, now)
         still = []
         for agent_id, query, replies in self._queries:
             try:
@@ -111,14 +103,27 @@ class BridgeHost:
                     self.bridges[agent_id].query_pending_since = None
         self._queries = still
 
-    def _guard(self, kind: str, handle, *args) -> None:
-        """Handle one payload; a malformed or hostile one is counted, never raised."""
+    def _newest_valid(self, sub, kind: str, handle, *args) -> None:
+        """The newest sample of a ring channel that decodes: garbage published on the same
+        key, however often, cannot hide the real one (each bad sample is counted)."""
+        samples = []
+        while (sample := sub.try_recv()) is not None:
+            samples.append(sample)
+        for sample in reversed(samples):
+            if self._guard(kind, handle, sample.payload.to_bytes(), *args):
+                return
+
+    def _guard(self, kind: str, handle, *args) -> bool:
+        """Handle one payload; a malformed or hostile one is counted, never raised. Returns
+        whether it was taken."""
         try:
             handle(*args)
+            return True
         except CodecError as exc:
             self.rejected += 1
             if self.rejected <= 10 or self.rejected % 1000 == 0:
                 log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
+            return False
 
     def _mission_payload(self, payload: bytes) -> None:
         self._take_mission(Mission.decode(payload))
@@ -239,7 +244,7 @@ class BridgeHost:
             while publish and publish[-1][0] <= now:
                 b = self.bridges[publish.pop()[1]]
                 b.service_link(now)
-                state = b.own_state(time.time())  # stamped as it leaves: neighbours count from it
+                state = b.own_state(time.time(), self.rejected)  # stamped as it leaves
                 pub = self._publishers.get(("state", b.agent_id))
                 if state is not None and pub is not None:
                     pub.put(state.encode())

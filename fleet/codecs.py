@@ -47,8 +47,8 @@ def _json(payload: bytes) -> dict[str, Any]:
         raise CodecError(f"payload of {len(payload)} bytes is too large")
     try:
         doc = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise CodecError(f"not JSON: {exc}") from None
+    except (ValueError, RecursionError) as exc:  # bad JSON, bad UTF-8, a 10^6-digit number
+        raise CodecError(f"not JSON: {str(exc)[:120]}") from None
     if not isinstance(doc, dict):
         raise CodecError("not a JSON object")
     return doc
@@ -382,6 +382,8 @@ class AgentState:
         pos_m, vel_m_s: map frame.
         status: the bridge's state: ``no-mission``, ``standby``, ``active``, ``hold``,
             ``link-lost``, ``stopped``.
+        rejected: inputs the bridge has refused so far (malformed or hostile Zenoh payloads
+            of its process, bad MAVLink datagrams on its vehicle link).
     """
 
     agent_id: int
@@ -391,6 +393,7 @@ class AgentState:
     pos_m: tuple[float, float, float]
     vel_m_s: tuple[float, float, float]
     status: str
+    rejected: int = 0
 
     def encode(self) -> bytes:
         # formatted by hand: this runs every tick in every bridge, and json.dumps of a dict
@@ -399,7 +402,7 @@ class AgentState:
         return (
             f'{{"id":{self.agent_id:d},"v":{self.version:d},"t":{self.sim_time_s:.6f},"wall":{self.wall_time_s:.6f},'
             f'"pos":[{p[0]:.4f},{p[1]:.4f},{p[2]:.4f}],"vel":[{v[0]:.4f},{v[1]:.4f},{v[2]:.4f}],'
-            f'"status":{json.dumps(self.status)}}}'
+            f'"status":{json.dumps(self.status)},"rej":{self.rejected:d}}}'
         ).encode()
 
     @staticmethod
@@ -424,6 +427,7 @@ class AgentState:
             _vec3(doc.get("pos"), "pos"),
             _vec3(doc.get("vel"), "vel"),
             status,
+            _count(doc, "rej"),
         )
 
 

@@ -528,9 +528,11 @@ class GroundStation:
                     "role": self.fleet.network.role(a),
                     "link": "ok" if view.alive(now) else "lost",
                     "link_rate_hz": round(view.rate_hz(now), 1),
+                    "link_rejected": self.vehicles.links[a - 1].link.stats.rejected,
                     "mode": mode_name(view.mode),
                     "armed": view.armed,
                     "bridge": self._bridge_status(a, now),
+                    "bridge_rejected": None if a not in self.states else self.states[a].rejected,
                     "pos": None if pos is None else [round(float(c), 3) for c in pos],
                     "to_setpoint_m": None
                     if pos is None or sp is None
