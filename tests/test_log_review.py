@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -149,7 +150,9 @@ def test_a_log_cut_short_is_summarized_with_a_warning_and_repaired(
     assert linear > 0
     out = gcs("log", "summary", str(cut), "--json")
     assert out.returncode == 0, out.stderr
-    assert "ends without its summary" in out.stderr and "bytes of a partial chunk dropped" in out.stderr
+    # where 60 % of the file falls (inside a chunk or its message index) depends on the content
+    assert "ends without its summary" in out.stderr
+    assert re.search(r"\d+ bytes of a partial (chunk|message index) dropped", out.stderr), out.stderr
     doc = json.loads(out.stdout)
     assert (
         not doc["complete"]
