@@ -262,9 +262,10 @@ class Bridge:
             or (now_wall - self.nearby_wall) * mission.time_scale > NEARBY_FRESH_S
         ):
             return setpoint
-        out = separate_one(
-            setpoint, self.pos_m, self.vel_m_s, reading.pos_m, reading.vel_m_s, mission.separation
-        )
+        # the reading is up to a sensor period old: carry the others forward to this moment
+        age_s = min(max(self.sim_time_s - reading.sim_time_s, 0.0), NEARBY_FRESH_S)
+        others = reading.pos_m + reading.vel_m_s * age_s
+        out = separate_one(setpoint, self.pos_m, self.vel_m_s, others, reading.vel_m_s, mission.separation)
         if not np.array_equal(out, setpoint):
             self.separation_acts += 1
         return out

@@ -480,7 +480,7 @@ class GroundStation:
         if sim - self._last_snapshot_sim < 1.0 / SNAPSHOT_RATE_HZ:
             return
         self._last_snapshot_sim = sim
-        pos = self.vehicles.positions()
+        pos = self.vehicles.positions(at_sim_s=sim)
         sp = self.setpoints()
         if self.recorder is not None:
             self.recorder.fleet_snapshot(self._t_ns(sim), pos, sp)

@@ -543,6 +543,16 @@ def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str,
         p = pos[entry["id"] - 1]
         entry["final_position"] = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
     coverage_cores = resources.pop("_coverage_cores", None)
+    truth = stats.get("sitl", {})
+    flight = gs.flight_metrics()
+    if flight and truth.get("min_separation_m") is not None:
+        start = gs.coverage_start_sim_s or 0.0
+        flight["min_separation_true_m"] = truth["min_separation_m"]
+        flight["min_separation_true"] = {
+            "t_s": round(truth["min_separation_t_s"] - start, 3),
+            "agents": truth["min_separation_agents"],
+            "note": "the sitl's ground truth over the whole flight, horizontal, at every physics step",
+        }
     total_cpu = round(sum(r["cpu_s"] for r in resources.values()), 2)
     return {
         "format": "covernet.up/1",
@@ -551,7 +561,7 @@ def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str,
         "outcome": reason,
         "mission": report.mission_section(gs.fleet),
         "agents": agents,
-        "flight": gs.flight_metrics(),
+        "flight": flight,
         "events": gs.events,
         "processes": stats,
         "resources": {
@@ -572,7 +582,8 @@ def _print_summary(doc: dict) -> None:
         lines += [
             f"  converged to 0.5 m of the plan at {_num(f.get('converged_0p5_s'))} s, to 0.1 m at {_num(f.get('converged_0p1_s'))} s (from coverage start)",
             f"  worst final error to the plan {_num(f.get('final_max_error_m'))} m; minimum separation {_num(f.get('min_separation_m'))} m "
-            f"(agents {f.get('min_separation', {}).get('agents')} at {_num(f.get('min_separation', {}).get('t_s'))} s)",
+            f"(agents {f.get('min_separation', {}).get('agents')} at {_num(f.get('min_separation', {}).get('t_s'))} s); "
+            f"true minimum {_num(f.get('min_separation_true_m'))} m (agents {f.get('min_separation_true', {}).get('agents')})",
         ]
     for kind, e in r["by_kind"].items():
         lines.append(

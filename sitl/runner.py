@@ -15,7 +15,7 @@ from fleet.fleetfile import Fleet
 from fleet.zsession import open_client
 from sitl.server import VehicleServer
 from sitl.simulator import FleetSim
-from sitl.world import ProximityService, SensorService, World
+from sitl.world import ProximityService, SensorService, SeparationWatch, World
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +56,7 @@ class Sitl:
         self.session = None
         self.sensor: SensorService | None = None
         self.proximity: ProximityService | None = None
+        self.watch = SeparationWatch([v.agent_id for v in fleet.vehicles])
         self.token = None
         self.overruns = 0
         self.steps = 0
@@ -107,6 +108,8 @@ class Sitl:
             while (wait := next_wall - time.monotonic()) > 0 and not self.stop_event.is_set():
                 self.server.poll(wait)
             sim.step()
+            dyn = sim.dynamics
+            self.watch.update(sim.time_s, dyn.pos_m, dyn.pos_m[:, 2] > AIRBORNE_M)
             self.server.telemetry()
             self.steps += 1
             next_wall += dt_wall
@@ -161,6 +164,7 @@ class Sitl:
             "real_time_factor": round(sim_s / wall, 4) if wall > 0 else 0.0,
             "speedup": self.options.speedup,
             "overruns": self.overruns,
+            **self.watch.report(),
             "messages": sum(c.messages for c in counters),
             "setpoints": sum(c.setpoints for c in counters),
             "commands": sum(c.commands for c in counters),

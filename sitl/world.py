@@ -5,6 +5,7 @@ inside a zone (the ``world/targets`` queryable), and every vehicle's proximity s
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -190,3 +191,49 @@ class ProximityService:
                 pub.undeclare()
             except Exception:
                 pass
+
+
+class SeparationWatch:
+    """The true closest approach of the flight: the smallest horizontal distance between two
+    airborne vehicles within ``band_m`` of each other's altitude, checked at every physics step
+    (ground truth; a ground station sees positions of different ages).
+
+    Args:
+        agent_ids: ``(N,)`` the agent each vehicle index flies.
+        watch_m: pairs farther apart than this are not looked at.
+    """
+
+    def __init__(self, agent_ids: list[int], watch_m: float = 3.0, band_m: float = 2.0) -> None:
+        self.agent_ids = agent_ids
+        self.watch_m = watch_m
+        self.band_m = band_m
+        self.distance_m = math.inf
+        self.t_s: float | None = None
+        self.agents: tuple[int, int] | None = None
+
+    def update(self, sim_time_s: float, pos_m: np.ndarray, airborne: np.ndarray) -> None:
+        """Args: pos_m ``(N, 3)`` map frame; airborne ``(N,)`` bool."""
+        idx = np.flatnonzero(airborne)
+        if len(idx) < 2:
+            return
+        pairs = cKDTree(pos_m[idx, :2]).query_pairs(min(self.watch_m, self.distance_m), output_type="ndarray")
+        if len(pairs) == 0:
+            return
+        a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+        same = np.abs(pos_m[a, 2] - pos_m[b, 2]) <= self.band_m
+        if not same.any():
+            return
+        a, b = a[same], b[same]
+        d = np.hypot(*(pos_m[a, :2] - pos_m[b, :2]).T)
+        k = int(np.argmin(d))
+        if d[k] < self.distance_m:
+            self.distance_m = float(d[k])
+            self.t_s = sim_time_s
+            self.agents = (self.agent_ids[int(a[k])], self.agent_ids[int(b[k])])
+
+    def report(self) -> dict:
+        return {
+            "min_separation_m": None if math.isinf(self.distance_m) else round(self.distance_m, 4),
+            "min_separation_t_s": None if self.t_s is None else round(self.t_s, 3),
+            "min_separation_agents": None if self.agents is None else list(self.agents),
+        }

@@ -92,7 +92,9 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     for agent in doc["agents"]:
         err = np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"]))
         assert err < 0.5, (agent["id"], err)
-    assert flight["min_separation_m"] >= 1.0  # the fleet file's [mission.separation]
+    # the fleet file's [mission.separation]: the sitl's ground truth over the whole flight
+    assert flight["min_separation_true_m"] >= 1.0, flight["min_separation_true"]
+    assert flight["min_separation_m"] >= flight["min_separation_true_m"] - 0.2  # as the gcs saw it
     assert doc["processes"]["bridges"]["separation_acts"] > 0
     kinds = doc["resources"]["by_kind"]
     assert set(kinds) == {"router", "sitl", "agent-bridge", "gcs"}
