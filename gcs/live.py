@@ -546,12 +546,15 @@ def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str,
     truth = stats.get("sitl", {})
     flight = gs.flight_metrics()
     if flight and truth.get("min_separation_m") is not None:
+        # the simulation knows the truth: report it, and what the gcs saw next to it
         start = gs.coverage_start_sim_s or 0.0
-        flight["min_separation_true_m"] = truth["min_separation_m"]
-        flight["min_separation_true"] = {
+        flight["min_separation_observed_m"] = flight["min_separation_m"]
+        flight["min_separation_observed"] = flight["min_separation"]
+        flight["min_separation_m"] = truth["min_separation_m"]
+        flight["min_separation"] = {
             "t_s": round(truth["min_separation_t_s"] - start, 3),
             "agents": truth["min_separation_agents"],
-            "note": "the sitl's ground truth over the whole flight, horizontal, at every physics step",
+            "source": "sitl: horizontal, airborne vehicles at one altitude, every physics step, whole flight",
         }
     total_cpu = round(sum(r["cpu_s"] for r in resources.values()), 2)
     return {
@@ -583,7 +586,7 @@ def _print_summary(doc: dict) -> None:
             f"  converged to 0.5 m of the plan at {_num(f.get('converged_0p5_s'))} s, to 0.1 m at {_num(f.get('converged_0p1_s'))} s (from coverage start)",
             f"  worst final error to the plan {_num(f.get('final_max_error_m'))} m; minimum separation {_num(f.get('min_separation_m'))} m "
             f"(agents {f.get('min_separation', {}).get('agents')} at {_num(f.get('min_separation', {}).get('t_s'))} s); "
-            f"true minimum {_num(f.get('min_separation_true_m'))} m (agents {f.get('min_separation_true', {}).get('agents')})",
+            f"as the gcs saw it {_num(f.get('min_separation_observed_m'))} m",
         ]
     for kind, e in r["by_kind"].items():
         lines.append(

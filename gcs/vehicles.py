@@ -187,12 +187,13 @@ class VehicleLinks:
     def positions(self, at_sim_s: float | None = None) -> np.ndarray:
         """``(N, 3)`` last known positions (NaN where none yet); with ``at_sim_s``, each carried
         by its velocity from its own time stamp to that moment of the simulation clock (at most
-        half a second), so that positions received at different times compare."""
+        0.1 s: further, a braking vehicle would be carried too far), so that positions received
+        at different times compare."""
         pos = np.array([v.pos_m if v.pos_m is not None else (math.nan,) * 3 for v in self.views])
         if at_sim_s is None:
             return pos
         vel = np.array([v.vel_m_s for v in self.views])
-        age = np.clip(at_sim_s - np.array([v.sim_time_s for v in self.views]), -0.5, 0.5)
+        age = np.clip(at_sim_s - np.array([v.sim_time_s for v in self.views]), -0.1, 0.1)
         return pos + vel * age[:, None]
 
     def close(self) -> None:

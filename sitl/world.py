@@ -130,6 +130,27 @@ class SensorService:
             pass
 
 
+def level_pairs(
+    pos_m: np.ndarray, airborne: np.ndarray, radius_m: float, band_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vehicle index pairs ``(a, b)`` (each ``(P,)``), both airborne, within ``radius_m`` of
+    each other horizontally and ``band_m`` vertically.
+
+    Args:
+        pos_m: ``(N, 3)`` map frame; airborne: ``(N,)`` bool.
+    """
+    idx = np.flatnonzero(airborne)
+    empty = np.zeros(0, dtype=np.int64)
+    if len(idx) < 2:
+        return empty, empty
+    pairs = cKDTree(pos_m[idx, :2]).query_pairs(radius_m, output_type="ndarray")
+    if len(pairs) == 0:
+        return empty, empty
+    a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+    same = np.abs(pos_m[a, 2] - pos_m[b, 2]) <= band_m
+    return a[same], b[same]
+
+
 class ProximityService:
     """Every vehicle's proximity sensor (an ADS-B In or Remote ID receiver, a detect-and-avoid
     radar): ``world/nearby/<id>`` carries the vehicles within ``sense_m`` horizontally and
@@ -161,17 +182,9 @@ class ProximityService:
         Args:
             pos_m, vel_m_s: ``(N, 3)`` map frame; airborne: ``(N,)`` bool.
         """
-        idx = np.flatnonzero(airborne)
-        if len(idx) < 2:
-            return 0
-        tree = cKDTree(pos_m[idx, :2])
-        pairs = tree.query_pairs(self.sense_m, output_type="ndarray")
-        if len(pairs) == 0:
-            return 0
-        a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
-        same = np.abs(pos_m[a, 2] - pos_m[b, 2]) <= self.band_m
+        a, b = level_pairs(pos_m, airborne, self.sense_m, self.band_m)
         near: dict[int, list[int]] = {}
-        for i, j in zip(a[same].tolist(), b[same].tolist(), strict=True):
+        for i, j in zip(a.tolist(), b.tolist(), strict=True):
             near.setdefault(i, []).append(j)
             near.setdefault(j, []).append(i)
         for i, js in near.items():
@@ -213,17 +226,9 @@ class SeparationWatch:
 
     def update(self, sim_time_s: float, pos_m: np.ndarray, airborne: np.ndarray) -> None:
         """Args: pos_m ``(N, 3)`` map frame; airborne ``(N,)`` bool."""
-        idx = np.flatnonzero(airborne)
-        if len(idx) < 2:
+        a, b = level_pairs(pos_m, airborne, min(self.watch_m, self.distance_m), self.band_m)
+        if len(a) == 0:
             return
-        pairs = cKDTree(pos_m[idx, :2]).query_pairs(min(self.watch_m, self.distance_m), output_type="ndarray")
-        if len(pairs) == 0:
-            return
-        a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
-        same = np.abs(pos_m[a, 2] - pos_m[b, 2]) <= self.band_m
-        if not same.any():
-            return
-        a, b = a[same], b[same]
         d = np.hypot(*(pos_m[a, :2] - pos_m[b, :2]).T)
         k = int(np.argmin(d))
         if d[k] < self.distance_m:

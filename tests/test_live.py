@@ -92,9 +92,10 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     for agent in doc["agents"]:
         err = np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"]))
         assert err < 0.5, (agent["id"], err)
-    # the fleet file's [mission.separation]: the sitl's ground truth over the whole flight
-    assert flight["min_separation_true_m"] >= 1.0, flight["min_separation_true"]
-    assert flight["min_separation_m"] >= flight["min_separation_true_m"] - 0.2  # as the gcs saw it
+    # the fleet file's [mission.separation], judged on the sitl's ground truth of the whole flight
+    assert flight["min_separation_m"] >= 1.0, flight["min_separation"]
+    assert flight["min_separation"]["source"].startswith("sitl")
+    assert flight["min_separation_observed_m"] >= 0.8  # as the gcs saw it, from telemetry
     assert doc["processes"]["bridges"]["separation_acts"] > 0
     kinds = doc["resources"]["by_kind"]
     assert set(kinds) == {"router", "sitl", "agent-bridge", "gcs"}
@@ -110,7 +111,7 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     got = review["flight"]
     assert abs(got["converged_0p5_s"] - flight["converged_0p5_s"]) <= 0.5, (got, flight)
     assert abs(got["final_max_error_m"] - flight["final_max_error_m"]) <= 0.05
-    assert abs(got["min_separation_m"] - flight["min_separation_m"]) <= 0.25
+    assert abs(got["min_separation_m"] - flight["min_separation_observed_m"]) <= 0.25
     finals = {a["id"]: a["final_position"] for a in review["agents"]}
     for agent in doc["agents"]:
         assert np.linalg.norm(np.subtract(finals[agent["id"]], agent["final_position"])) < 0.1

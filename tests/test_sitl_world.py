@@ -94,3 +94,23 @@ def test_bad_queries_get_an_error_not_silence(world, payload: bytes) -> None:
     # and the sensor still answers a good query afterwards
     good = ask(session, ZoneQuery(np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])).encode())
     assert good[0].ok is not None
+
+
+def test_the_separation_watch_keeps_the_true_closest_level_pair() -> None:
+    from sitl.world import SeparationWatch, level_pairs
+
+    pos = np.array([[0.0, 0.0, 10.0], [1.5, 0.0, 10.0], [0.0, 0.2, 0.0], [5.0, 5.0, 10.0]])
+    airborne = pos[:, 2] > 0.5
+    a, b = level_pairs(pos, airborne, 3.0, 2.0)
+    assert sorted(zip(a.tolist(), b.tolist(), strict=True)) == [(0, 1)]  # vehicle 2 is on the ground below
+    watch = SeparationWatch([11, 12, 13, 14])
+    watch.update(1.0, pos, airborne)
+    pos2 = pos.copy()
+    pos2[1, 0] = 0.9
+    watch.update(2.0, pos2, airborne)
+    watch.update(3.0, pos, airborne)  # farther again: the minimum stays
+    assert watch.report() == {
+        "min_separation_m": 0.9,
+        "min_separation_t_s": 2.0,
+        "min_separation_agents": [11, 12],
+    }
