@@ -68,6 +68,14 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("BATT_CAPACITY", 5000, 100, 100000, _I32, "mAh"),
     ParamSpec("BATT_LOW_VOLT", 14.0, 0, 60, _F, "V: below this arming is refused"),
     ParamSpec("SIM_SPEEDUP", 1, 0.1, 100, _F, "the simulation's speed factor (read-only here)"),
+    # fault injection, as ArduPilot SITL's SIM_* parameters: this vehicle's link only
+    ParamSpec(
+        "SIM_LINK_DROP", 0, 0, 1000, _I16, "drop every k-th datagram to and from the vehicle (0: none)"
+    ),
+    ParamSpec("SIM_LINK_DELAY", 0, 0, 2000, _F, "ms: delay every datagram to and from the vehicle"),
+    ParamSpec(
+        "SIM_LINK_MUTE", 0, 0, 600, _F, "s: the vehicle falls silent and deaf this long (back to 0 after)"
+    ),
 )
 
 READ_ONLY = frozenset({"SYSID_THISMAV", "SIM_SPEEDUP"})

@@ -170,6 +170,7 @@ class Sitl:
             "commands": sum(c.commands for c in counters),
             "refused": sum(c.refused for c in counters),
             "foreign": sum(c.foreign for c in counters),
+            "impaired": sum(c.impaired for c in counters),
             "dropped": sum(link.stats.rejected for link in self.server.links),
             "sensor_answers": self.sensor.stats.answered if self.sensor else 0,
             "sensor_rejected": self.sensor.stats.rejected if self.sensor else 0,

@@ -8,6 +8,7 @@ Every byte on the wire goes through pymavlink's generated codec (:mod:`fleet.mav
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 import resource
@@ -70,6 +71,7 @@ class VehicleCounters:
     setpoints: int = 0
     foreign: int = 0
     refused: int = 0
+    impaired: int = 0  # datagrams dropped by the SIM_LINK_* fault injection
     refusals: dict[str, int] = field(default_factory=dict)
 
     def refuse(self, why: str) -> None:
@@ -106,6 +108,11 @@ class VehicleServer:
         self.counters = [VehicleCounters() for _ in range(n)]
         self._last_refusal_text = np.full(n, -math.inf)
         self._has_clients = np.zeros(n, dtype=bool)
+        # SIM_LINK_*: a vehicle muted until (wall monotonic), datagram counts, delayed datagrams
+        self._mute_until = np.zeros(n)
+        self._link_count = np.zeros(n, dtype=np.int64)
+        self._delayed: list[tuple[float, int, int, bytes, tuple, bool]] = []
+        self._delayed_seq = 0
         for v, vehicle in enumerate(sim.fleet.vehicles):
             sock = socket.socket(
                 socket.AF_INET6 if ":" in vehicle.host else socket.AF_INET, socket.SOCK_DGRAM
@@ -139,6 +146,10 @@ class VehicleServer:
     def poll(self, timeout_s: float) -> int:
         """Read and handle what arrived, waiting up to ``timeout_s``. Returns datagrams read."""
         count = 0
+        if self._delayed:
+            self._release_delayed()
+            if self._delayed:
+                timeout_s = min(timeout_s, max(0.0, self._delayed[0][0] - time.monotonic()))
         for key, _ in self.selector.select(max(timeout_s, 0.0)):
             v = key.data
             sock = key.fileobj
@@ -150,8 +161,58 @@ class VehicleServer:
                 except OSError:
                     break  # e.g. ICMP errors of a vanished client
                 count += 1
+                if self._impair(v, data, addr, incoming=True):
+                    continue
                 self._datagram(v, data, addr)
         return count
+
+    # ------------------------------------------------------------------ fault injection
+
+    def _impair(self, v: int, data: bytes, addr: tuple, incoming: bool) -> bool:
+        """Apply the vehicle's SIM_LINK_* faults to one datagram; True if it is taken (dropped,
+        or held back to be delivered later)."""
+        params = self.sim.params
+        now = time.monotonic()
+        if self._mute_until[v] > 0.0:
+            if now < self._mute_until[v]:
+                self.counters[v].impaired += 1
+                return True
+            self._mute_until[v] = 0.0
+            params.set(v, "SIM_LINK_MUTE", 0.0)
+            log.info("vehicle %d: link back after SIM_LINK_MUTE", self.sim.fleet.vehicles[v].agent_id)
+        drop = int(params.value(v, "SIM_LINK_DROP"))
+        if drop > 0:
+            self._link_count[v] += 1
+            if self._link_count[v] % drop == 0:
+                self.counters[v].impaired += 1
+                return True
+        delay_ms = params.value(v, "SIM_LINK_DELAY")
+        if delay_ms > 0:
+            self._delayed_seq += 1
+            heapq.heappush(self._delayed, (now + delay_ms / 1e3, self._delayed_seq, v, data, addr, incoming))
+            return True
+        return False
+
+    def _release_delayed(self) -> None:
+        now = time.monotonic()
+        while self._delayed and self._delayed[0][0] <= now:
+            _, _, v, data, addr, incoming = heapq.heappop(self._delayed)
+            if incoming:
+                self._datagram(v, data, addr)
+            else:
+                try:
+                    self.sockets[v].sendto(data, addr)
+                except OSError:
+                    pass
+
+    def _start_mute(self, v: int) -> None:
+        seconds = self.sim.params.value(v, "SIM_LINK_MUTE")
+        if seconds > 0:
+            speedup = self.sim.params.value(v, "SIM_SPEEDUP")
+            self._mute_until[v] = time.monotonic() + seconds / speedup
+            log.info(
+                "vehicle %d: SIM_LINK_MUTE: silent for %.1f s", self.sim.fleet.vehicles[v].agent_id, seconds
+            )
 
     def _datagram(self, v: int, data: bytes, addr: tuple) -> None:
         msgs = self.links[v].feed(data)
@@ -182,6 +243,8 @@ class VehicleServer:
         data = self.links[v].pack(msg)
         sock = self.sockets[v]
         for a in targets:
+            if self._impair(v, data, a, incoming=False):
+                continue
             try:
                 sock.sendto(data, a)
             except OSError:
@@ -416,6 +479,8 @@ class VehicleServer:
             self.statustext(v, f"Param set refused: {why}", M.MAV_SEVERITY_WARNING, addr)
         # the current value goes to everyone, changed or not, as ArduPilot does
         self.send(v, self.sim.params.param_value(v, INDEX[name]))
+        if ok and name == "SIM_LINK_MUTE":
+            self._start_mute(v)
 
     def _data_stream(self, v: int, msg, addr: tuple) -> None:
         if not self._for_me(v, msg):

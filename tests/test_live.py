@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from support import REPO, Process, free_tcp_port, free_udp_base, write_fleet
+from support import REPO, MavClient, Process, free_tcp_port, free_udp_base, write_fleet
 
 from covernet.planning import plan
 from covernet.targets import write_csv
@@ -161,6 +161,7 @@ class LiveFleet:
         with self.path.open("a") as f:
             f.write('[world]\ntargets = "world.csv"\n')
         self.fleet = load(self.path)
+        self.original = self.path.read_text()
         self.procs: dict[str, Process] = {}
         self.expected_dead: set[str] = set()
         fleet_arg = ["--fleet", str(self.path)]
@@ -379,6 +380,72 @@ def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet)
         30.0,
     )
     assert not any("disarmed" in e["text"] for e in s["events"])
+
+
+def _set_param(live: LiveFleet, agent: int, name: str, value: float) -> None:
+    c = MavClient(live.fleet.vehicle(agent).port, system_id=254)  # a second ground station
+    try:
+        c.connect()
+        for _ in range(20):  # on an impaired link a request or its reply may be lost: ask again
+            reply = c.set_param(name, value, timeout_s=0.5) or c.param(name, timeout_s=0.5)
+            if reply is not None and reply.param_value == pytest.approx(value):
+                break
+        assert reply is not None and reply.param_value == pytest.approx(value), name
+    finally:
+        c.close()
+
+
+def test_a_lost_vehicle_is_reported_and_its_listeners_hold(live: LiveFleet) -> None:
+    lost = 7  # a first-layer follower: others listen to it
+    listeners = live.fleet.network.out_neighbours()[lost]
+    _set_param(live, lost, "SIM_LINK_MUTE", 8.0)  # the sitl stops answering for it for 8 s
+
+    def reported(s: dict) -> bool:
+        rows = {r["id"]: r for r in s["agents"]}
+        return (
+            rows[lost]["link"] == "lost"
+            and rows[lost]["bridge"] == "link-lost"
+            and all(rows[a]["bridge"] == "hold" for a in listeners)
+        )
+
+    s = live.wait("the gcs and the bridges to report the lost vehicle", reported, 8.0)
+    rows = {r["id"]: r for r in s["agents"]}
+    assert all(rows[a]["to_plan_m"] < 0.5 for a in listeners)  # holding a safe setpoint
+    live.wait(
+        "the vehicle back and the fleet covering again",
+        lambda s: (
+            all(r["link"] == "ok" and r["bridge"] == "active" for r in s["agents"]) and _all_near_plan(s)
+        ),
+        40.0,
+    )
+
+
+def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) -> None:
+    for agent in range(1, live.fleet.network.n_agents + 1):
+        _set_param(live, agent, "SIM_LINK_DELAY", 40.0)  # every datagram 40 ms late, both ways
+        _set_param(live, agent, "SIM_LINK_DROP", 5)  # and every 5th lost
+    version = live.status()["mission_version"]
+    bigger = live.tmp / "bigger.toml"
+    bigger.write_text(live.original)
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs", "cmd", "update", "--mission", str(bigger), "--fleet", str(live.path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    live.path.write_text(live.original)
+    s = live.wait(
+        "the impaired fleet to fly the new mission",
+        lambda s: s["mission_version"] == version + 1 and _all_near_plan(s) and s["converged_s"] is not None,
+        90.0,
+    )
+    assert all(r["link"] == "ok" and r["armed"] for r in s["agents"])
+    for agent in range(1, live.fleet.network.n_agents + 1):
+        _set_param(live, agent, "SIM_LINK_DROP", 0)
+        _set_param(live, agent, "SIM_LINK_DELAY", 0.0)
+    assert not any(e["kind"] == "stage" and "timed out" in e["text"] for e in s["events"])
 
 
 def test_a_restarted_router_is_found_again_by_everyone(live: LiveFleet) -> None:
