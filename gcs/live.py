@@ -623,6 +623,16 @@ def _until(text: str) -> str:
     return str(value)
 
 
+def _add_record(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE.mcap",
+        help="record the flight (MCAP, flushed every second; review it with gcs log)",
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     fleet_help = "fleet file (TOML); default: the built-in mission deploy/fleet.toml"
     p = sub.add_parser(
@@ -665,13 +675,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="pick up a fleet that is already flying (no GUIDED/arm/takeoff)",
     )
-    r.add_argument(
-        "--record",
-        type=Path,
-        default=None,
-        metavar="FILE.mcap",
-        help="record the flight (MCAP, flushed every second; review it with gcs log)",
-    )
+    _add_record(r)
     r.add_argument("--zenoh-timeout-s", type=float, default=30.0, help="how long to wait for the router")
     r.set_defaults(func=cmd_run)
 
@@ -697,13 +701,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     u.add_argument(
         "--json", type=Path, default=None, help="write the summary (the shape of gcs simulate's file)"
     )
-    u.add_argument(
-        "--record",
-        type=Path,
-        default=None,
-        metavar="FILE.mcap",
-        help="record the flight (MCAP, flushed every second; review it with gcs log)",
-    )
+    _add_record(u)
     u.add_argument(
         "--bridges-per-process",
         default="auto",

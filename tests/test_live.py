@@ -273,6 +273,27 @@ def test_a_killed_bridge_is_reported_its_descendants_hold_and_it_rejoins(live: L
     assert next(r for r in s["agents"] if r["id"] == VICTIM)["zone"] is not None
 
 
+def _update(live: LiveFleet, fleet_file: Path) -> subprocess.CompletedProcess:
+    """``gcs cmd update --mission fleet_file``, as an operator types it."""
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs",
+            "cmd",
+            "update",
+            "--mission",
+            str(fleet_file),
+            "--fleet",
+            str(live.path),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
 def test_a_mission_update_mid_flight_is_followed(live: LiveFleet) -> None:
     version = live.status()["mission_version"]
     new = live.tmp / "smaller.toml"
@@ -282,13 +303,7 @@ def test_a_mission_update_mid_flight_is_followed(live: LiveFleet) -> None:
             "boundary = [[-35.0, -35.0], [35.0, -35.0], [35.0, 35.0], [-35.0, 35.0]]",
         )
     )
-    out = subprocess.run(
-        [sys.executable, "-m", "gcs", "cmd", "update", "--mission", str(new), "--fleet", str(live.path)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = _update(live, new)
     assert out.returncode == 0, out.stderr
     expected = load(new)
     m = expected.mission
@@ -310,13 +325,7 @@ def test_a_mission_update_mid_flight_is_followed(live: LiveFleet) -> None:
     # a wrong fleet file is refused with a one-line reason, and nothing changes
     bad = live.tmp / "other.toml"
     bad.write_text(new.read_text().replace('name = "live"', 'name = "other"'))
-    out = subprocess.run(
-        [sys.executable, "-m", "gcs", "cmd", "update", "--mission", str(bad), "--fleet", str(live.path)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = _update(live, bad)
     assert out.returncode == 1 and "fleet 'other'" in out.stderr and "Traceback" not in out.stderr
     assert live.status()["mission_version"] == version + 1
     live.path.write_text(new.read_text())  # the fleet file says what the fleet flies now
@@ -427,13 +436,7 @@ def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) 
     version = live.status()["mission_version"]
     bigger = live.tmp / "bigger.toml"
     bigger.write_text(live.original)
-    out = subprocess.run(
-        [sys.executable, "-m", "gcs", "cmd", "update", "--mission", str(bigger), "--fleet", str(live.path)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = _update(live, bigger)
     assert out.returncode == 0, out.stderr
     live.path.write_text(live.original)
     s = live.wait(
