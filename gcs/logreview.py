@@ -40,7 +40,7 @@ from covernet.targets import Targets
 from fleet.codecs import CodecError, Mission
 from gcs import logread, plots, report
 from gcs.logread import LogError, LogScan
-from gcs.offline import PAPER_AGENTS, PAPER_WEIGHTS_AGENT
+from gcs.offline import PAPER_AGENTS, PAPER_WEIGHTS_AGENT, agent_ids
 from gcs.recorder import COVERAGE_START, FLEET_METADATA
 
 SUMMARY_FORMAT = "covernet.logsummary/1"
@@ -1052,7 +1052,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the PNG files")
     pl.add_argument(
         "--agents",
-        type=_id_list,
+        type=agent_ids,
         default=None,
         metavar="IDS",
         help="agents of positions.png (default 13,45,51)",
@@ -1096,13 +1096,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     r.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     r.set_defaults(func=_guarded(cmd_repair))
-
-
-def _id_list(text: str) -> list[int]:
-    try:
-        ids = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a list of agent ids: {text!r}") from None
-    if not ids or min(ids) < 1:
-        raise argparse.ArgumentTypeError(f"agent ids start at 1 (got {text!r})")
-    return ids

@@ -207,7 +207,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--plot-agents",
-        type=_id_list,
+        type=agent_ids,
         default=None,
         metavar="IDS",
         help="agents for the positions figure (default 13,45,51)",
@@ -241,7 +241,8 @@ def _positive(text: str) -> float:
     return value
 
 
-def _id_list(text: str) -> list[int]:
+def agent_ids(text: str) -> list[int]:
+    """``13,45,51``: agent ids (an argparse type)."""
     try:
         ids = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
