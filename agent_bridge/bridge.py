@@ -34,8 +34,10 @@ COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 REUSE_TOL_M = 1e-4
 #: No LOCAL_POSITION_NED for this long (wall seconds) and the vehicle link counts as lost.
 LINK_TIMEOUT_S = 1.0
-#: A proximity reading older than this (simulated seconds) means nobody is near any more.
-NEARBY_FRESH_S = 0.3
+#: A proximity reading stands until the next one (the sensor sends an empty one when the last
+#: vehicle leaves); one older than this (simulated seconds) is too old to carry forward and
+#: counts as a lost sensor.
+NEARBY_HOLD_S = 0.5
 #: The vehicle messages a bridge reads; the rest of the telemetry is skipped unparsed.
 WANTED = frozenset(
     {
@@ -127,6 +129,7 @@ class Bridge:
         self.nearby: Nearby | None = None
         self.nearby_wall = -math.inf
         self.separation_acts = 0
+        self.nearby_stale = 0
         self.query_pending_since: float | None = None
         self.pos_m: np.ndarray | None = None
         self.vel_m_s = np.zeros(3)
@@ -250,22 +253,26 @@ class Bridge:
 
     def separated(self, setpoint: np.ndarray, now_wall: float) -> np.ndarray:
         """The setpoint to send: the law's, moved away from the vehicles the proximity
-        sensor reports near (``covernet.separation``); the law's when nobody is near, when the
-        mission keeps no separation, or when the last reading is older than NEARBY_FRESH_S."""
+        sensor reports near (``covernet.separation``); the law's when nobody is near or the
+        mission keeps no separation. Every position is carried forward to this moment (the
+        vehicle's own, from its last LOCAL_POSITION_NED, and the others', from the reading) so
+        that the delays of the links do not eat into the separation. A reading older than
+        NEARBY_HOLD_S is not used and counted in ``nearby_stale``."""
         mission = self.mission
         reading = self.nearby
-        if (
-            mission is None
-            or mission.separation is None
-            or reading is None
-            or self.pos_m is None
-            or (now_wall - self.nearby_wall) * mission.time_scale > NEARBY_FRESH_S
-        ):
+        if mission is None or mission.separation is None or reading is None or self.pos_m is None:
             return setpoint
-        # the reading is up to a sensor period old: carry the others forward to this moment
-        age_s = min(max(self.sim_time_s - reading.sim_time_s, 0.0), NEARBY_FRESH_S)
-        others = reading.pos_m + reading.vel_m_s * age_s
-        out = separate_one(setpoint, self.pos_m, self.vel_m_s, others, reading.vel_m_s, mission.separation)
+        if len(reading.pos_m) == 0:
+            return setpoint
+        now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * mission.time_scale
+        age_s = now_sim_s - reading.sim_time_s
+        if age_s > NEARBY_HOLD_S:
+            self.nearby_stale += 1
+            return setpoint
+        own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)
+        pos_m = self.pos_m + self.vel_m_s * own_age_s
+        others = reading.pos_m + reading.vel_m_s * max(age_s, 0.0)
+        out = separate_one(setpoint, pos_m, self.vel_m_s, others, reading.vel_m_s, mission.separation)
         if not np.array_equal(out, setpoint):
             self.separation_acts += 1
         return out

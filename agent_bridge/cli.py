@@ -65,6 +65,7 @@ def bridge_summary(b: Bridge) -> dict:
         "queries": b.stats.queries,
         "stale_events": b.stats.stale_events,
         "separation_acts": b.separation_acts,
+        "nearby_stale": b.nearby_stale,
         "mavlink_rejected": b.link.link.stats.rejected,
         "latency_ms_p50": float(np.percentile(lat, 50)) if len(lat) else None,
         "latency_ms_p99": float(np.percentile(lat, 99)) if len(lat) else None,

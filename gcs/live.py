@@ -531,6 +531,7 @@ def _stats_files(work: Path, n: int) -> dict:
             "sensor_queries": sum(b["queries"] for b in bridges),
             "stale_holds": sum(b["stale_events"] for b in bridges),
             "separation_acts": sum(b.get("separation_acts", 0) for b in bridges),
+            "nearby_stale": sum(b.get("nearby_stale", 0) for b in bridges),
         }
     return out
 

@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 #: Seconds between status lines in the log.
 STATUS_PERIOD_S = 10.0
 #: Proximity readings per simulated second, and the height above which a vehicle senses.
-NEARBY_RATE_HZ = 10.0
+NEARBY_RATE_HZ = 20.0
 AIRBORNE_M = 0.5
 
 

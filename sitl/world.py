@@ -154,8 +154,7 @@ def level_pairs(
 class ProximityService:
     """Every vehicle's proximity sensor (an ADS-B In or Remote ID receiver, a detect-and-avoid
     radar): ``world/nearby/<id>`` carries the vehicles within ``sense_m`` horizontally and
-    ``band_m`` vertically of agent ``id``, published only while it has any (a report older
-    than a few tenths of a second means nobody is near).
+    ``band_m`` vertically of agent ``id``, published while it has any, and once empty when the last one leaves.
 
     Args:
         session: an open Zenoh session.
@@ -175,6 +174,7 @@ class ProximityService:
         self.band_m = band_m
         self.reports = 0
         self._publishers: dict[int, object] = {}
+        self._near_last: set[int] = set()
 
     def publish(self, sim_time_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, airborne: np.ndarray) -> int:
         """One reading for every airborne vehicle with someone near. Returns reports sent.
@@ -187,16 +187,24 @@ class ProximityService:
         for i, j in zip(a.tolist(), b.tolist(), strict=True):
             near.setdefault(i, []).append(j)
             near.setdefault(j, []).append(i)
+        none = np.zeros((0, 3))
         for i, js in near.items():
-            agent = self.agent_ids[i]
-            pub = self._publishers.get(agent)
-            if pub is None:
-                pub = self._publishers[agent] = self.session.declare_publisher(
-                    keys.world_nearby(self.fleet_name, agent), express=True
-                )
-            pub.put(Nearby(agent, sim_time_s, pos_m[js], vel_m_s[js]).encode())
+            self._put(self.agent_ids[i], Nearby(self.agent_ids[i], sim_time_s, pos_m[js], vel_m_s[js]))
+        # one empty reading when the last vehicle leaves, so that a bridge can tell "nobody
+        # near" from a reading that is late
+        for i in self._near_last - near.keys():
+            self._put(self.agent_ids[i], Nearby(self.agent_ids[i], sim_time_s, none, none))
+        self._near_last = set(near)
         self.reports += len(near)
         return len(near)
+
+    def _put(self, agent: int, reading: Nearby) -> None:
+        pub = self._publishers.get(agent)
+        if pub is None:
+            pub = self._publishers[agent] = self.session.declare_publisher(
+                keys.world_nearby(self.fleet_name, agent), express=True
+            )
+        pub.put(reading.encode())
 
     def close(self) -> None:
         for pub in self._publishers.values():

@@ -109,3 +109,47 @@ def test_the_law_as_written_comes_too_close_on_circles() -> None:
     targets = builtin_for("circles", fleet.mission, fleet.network, 500, 1)
     _, min_sep_m = _dry_run(targets, None)
     assert min_sep_m < 0.5
+
+
+def _bridge_at(pos_m, vel_m_s, sim_time_s: float, wall_s: float):
+    """A bridge of the default mission that has heard its vehicle once (no link traffic)."""
+    from agent_bridge.bridge import Bridge
+    from gcs.mission import mission_for
+
+    bridge = Bridge(41, "udpout:127.0.0.1:9")
+    bridge.mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 1, "coverage")
+    bridge.pos_m, bridge.vel_m_s = np.array(pos_m, float), np.array(vel_m_s, float)
+    bridge.sim_time_s, bridge.position_wall = sim_time_s, wall_s
+    return bridge
+
+
+def test_the_bridge_carries_every_position_forward_to_the_moment_it_sends() -> None:
+    """The reading is 0.3 s old and the other vehicle moves away at 0.5 m/s: where it was
+    (1.1 m) is inside the acting distance at rest (1.2 m), where it is now (1.25 m) is not."""
+    from fleet.codecs import Nearby
+
+    bridge = _bridge_at([0, 0, 10], [0, 0, 0], sim_time_s=10.0, wall_s=100.0)
+    sp = np.array([0.0, 0.0, 10.0])
+    other = (np.array([[1.1, 0, 10]]), np.array([[0.5, 0, 0]]))
+    bridge.nearby = Nearby(6, 10.0, *other)
+    assert bridge.separated(sp, now_wall=100.0)[0] < -0.05
+    bridge.nearby = Nearby(6, 9.8, *other)
+    assert np.array_equal(bridge.separated(sp, now_wall=100.1), sp)  # 0.2 s + 0.1 s since
+    assert bridge.separation_acts == 1
+
+
+def test_the_bridge_ignores_an_empty_or_too_old_reading_and_counts_the_old_one() -> None:
+    from agent_bridge.bridge import NEARBY_HOLD_S
+    from fleet.codecs import Nearby
+
+    bridge = _bridge_at([0, 0, 10], [0, 0, 0], sim_time_s=10.0, wall_s=100.0)
+    sp = np.array([0.5, 0.0, 10.0])
+    close = (np.array([[0.8, 0, 10]]), np.zeros((1, 3)))
+    bridge.nearby = Nearby(6, 10.0, np.zeros((0, 3)), np.zeros((0, 3)))
+    assert np.array_equal(bridge.separated(sp, 100.0), sp)
+    bridge.nearby = Nearby(6, 10.0 - NEARBY_HOLD_S - 0.05, *close)
+    assert np.array_equal(bridge.separated(sp, 100.0), sp)
+    assert bridge.nearby_stale == 1
+    bridge.nearby = Nearby(6, 10.0, *close)
+    assert bridge.separated(sp, 100.0)[0] < 0.0
+    assert bridge.nearby_stale == 1

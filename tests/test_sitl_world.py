@@ -114,3 +114,39 @@ def test_the_separation_watch_keeps_the_true_closest_level_pair() -> None:
         "min_separation_t_s": 2.0,
         "min_separation_agents": [11, 12],
     }
+
+
+def test_proximity_readings_while_someone_is_near_then_one_empty_reading() -> None:
+    from fleet.codecs import Nearby
+    from sitl.world import ProximityService
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = zenoh.open(router_config([endpoint]))
+    sensor_side = zenoh.open(client_config(endpoint))
+    bridge_side = zenoh.open(client_config(endpoint))
+    got: list[Nearby] = []
+    sub = bridge_side.declare_subscriber(
+        keys.world_nearby("prox", 2), lambda s: got.append(Nearby.decode(s.payload.to_bytes(), 2))
+    )
+    try:
+        time.sleep(0.5)
+        service = ProximityService(sensor_side, "prox", [1, 2, 3], sense_m=8.0)
+        vel = np.zeros((3, 3))
+        airborne = np.ones(3, dtype=bool)
+        near = np.array([[0.0, 0, 10], [3.0, 0, 10], [50.0, 0, 10]])
+        apart = np.array([[0.0, 0, 10], [20.0, 0, 10], [50.0, 0, 10]])
+        assert service.publish(1.0, near, vel, airborne) == 2  # agents 1 and 2 see each other
+        assert service.publish(1.05, apart, vel, airborne) == 0
+        assert service.publish(1.10, apart, vel, airborne) == 0
+        deadline = time.monotonic() + 5
+        while len(got) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)
+        assert [r.sim_time_s for r in got] == [1.0, 1.05]
+        assert np.allclose(got[0].pos_m, [[0.0, 0, 10]]) and len(got[1].pos_m) == 0
+        service.close()
+    finally:
+        sub.undeclare()
+        bridge_side.close()
+        sensor_side.close()
+        router.close()
