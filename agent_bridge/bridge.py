@@ -38,6 +38,11 @@ LINK_TIMEOUT_S = 1.0
 #: vehicle leaves); one older than this (simulated seconds) is too old to carry forward and
 #: counts as a lost sensor.
 NEARBY_HOLD_S = 0.5
+#: The ground station gone this long (simulated seconds) counts as lost for the mission's
+#: ``on_gcs_loss`` policy (its liveliness token goes when its process or its link dies).
+GCS_LOSS_S = 1.0
+#: The deceleration a hold plans its stopping point with (ArduCopter's WPNAV_ACCEL default), m/s².
+HOLD_DECEL_M_S2 = 2.5
 #: The vehicle messages a bridge reads; the rest of the telemetry is skipped unparsed.
 WANTED = frozenset(
     {
@@ -98,6 +103,15 @@ class BridgeStats:
     reaction_ms: list[float] = field(default_factory=list)
 
 
+def stopping_point(pos_m: np.ndarray, vel_m_s: np.ndarray, decel_m_s2: float) -> np.ndarray:
+    """Where a vehicle at ``pos_m`` ``(3,)`` moving at ``vel_m_s`` ``(3,)`` comes to rest
+    braking horizontally at ``decel_m_s2`` (a target there is reached without turning back);
+    altitude kept."""
+    out = np.array(pos_m, dtype=float)
+    out[:2] += vel_m_s[:2] * (float(np.hypot(vel_m_s[0], vel_m_s[1])) / (2.0 * decel_m_s2))
+    return out
+
+
 class Bridge:
     """The companion computer of one agent.
 
@@ -130,6 +144,9 @@ class Bridge:
         self.nearby_wall = -math.inf
         self.separation_acts = 0
         self.nearby_stale = 0
+        #: wall time the ground station's liveliness token went (None: it is alive), set by the host
+        self.gcs_lost_wall: float | None = None
+        self._gcs_hold = False
         self.query_pending_since: float | None = None
         self.pos_m: np.ndarray | None = None
         self.vel_m_s = np.zeros(3)
@@ -332,12 +349,31 @@ class Bridge:
             if self.hold_setpoint is None:
                 self.hold_setpoint = self.pos_m.copy()
             return self.hold_setpoint, None
+        if self._gcs_lost(now_wall):
+            # the fleet file says hold while no ground station watches: brake and stay there
+            if not self._gcs_hold:
+                self._gcs_hold = True
+                self.hold_setpoint = stopping_point(self.pos_m, self.vel_m_s, HOLD_DECEL_M_S2)
+                log.warning("agent %d: ground station lost; holding position", self.agent_id)
+            self.status, self.reason = "hold", "gcs lost"
+            return self.hold_setpoint, None
+        if self._gcs_hold:
+            self._gcs_hold, self.hold_setpoint = False, None
+            log.info("agent %d: ground station back; covering again", self.agent_id)
         if self.spec.role != "follower":
             self.status, self.reason = "active", ""
             self.setpoint = np.array(self.spec.target, dtype=float)
             self.zone_state = "leader"
             return self.setpoint, None
         return self._follow(now_wall)
+
+    def _gcs_lost(self, now_wall: float) -> bool:
+        mission = self.mission
+        return (
+            mission.on_gcs_loss == "hold"
+            and self.gcs_lost_wall is not None
+            and (now_wall - self.gcs_lost_wall) * mission.time_scale >= GCS_LOSS_S
+        )
 
     def _follow(self, now_wall: float) -> tuple[np.ndarray | None, ZoneQuery | None]:
         mission = self.mission

@@ -19,30 +19,12 @@ import numpy as np
 from agent_bridge.bridge import Bridge
 from agent_bridge.host import BridgeHost
 from fleet.errors import FleetError
+from fleet.ids import parse_ids
 from fleet.mavconn import MavlinkUrlError, parse_url
 from fleet.signing import read_key_file
 from fleet.zsession import ZenohUnavailableError, open_client
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-
-
-def parse_ids(text: str) -> list[int]:
-    """``6-57`` or ``6,7,9-12``: agent ids."""
-    ids: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        lo, sep, hi = part.partition("-")
-        if not lo.isdigit() or (sep and not hi.isdigit()):
-            raise argparse.ArgumentTypeError(f"not an id list: {text!r} (use 6-57 or 6,7,9-12)")
-        a, b = int(lo), int(hi) if sep else int(lo)
-        if a < 1 or b < a:
-            raise argparse.ArgumentTypeError(f"bad id range {part!r}")
-        ids.extend(range(a, b + 1))
-    if not ids:
-        raise argparse.ArgumentTypeError("no agent ids")
-    return ids
 
 
 def _pct(values: np.ndarray, q: float) -> str:

@@ -65,6 +65,8 @@ class BridgeHost:
         self._publishers: dict[tuple[str, int], zenoh.Publisher] = {}
         self._nearby_subs: dict[int, zenoh.Subscriber] = {}
         self._tokens: dict[int, object] = {}
+        self._gcs_sub = None
+        self._gcs_tokens = 0
         self._queries: list[tuple[int | None, ZoneQuery | None, object]] = []
         mission_key = keys.mission(fleet_name) if fleet_name else f"{keys.PREFIX}/*/mission"
         self._mission_key = mission_key
@@ -82,6 +84,7 @@ class BridgeHost:
         while (sample := self._mission_sub.try_recv()) is not None:
             self._guard("mission", self._mission_payload, sample.payload.to_bytes())
         now = time.time()
+        self._take_gcs_liveliness(now)
         for agent_id, sub in self._nearby_subs.items():
             self._newest_valid(sub, "nearby", self._nearby_payload, agent_id, now)
         for agent_id, sub in self._subscribers.items():
@@ -163,6 +166,27 @@ class BridgeHost:
             b.set_mission(mission)
         self._declare(mission)
 
+    def _take_gcs_liveliness(self, now: float) -> None:
+        """Count the ground station's liveliness tokens; tell the bridges when the last goes
+        (their mission's ``on_gcs_loss`` says what they do about it)."""
+        if self._gcs_sub is None:
+            return
+        was_alive = self._gcs_tokens > 0
+        seen = False
+        while (sample := self._gcs_sub.try_recv()) is not None:
+            up = sample.kind == zenoh.SampleKind.PUT
+            self._gcs_tokens = self._gcs_tokens + 1 if up else max(self._gcs_tokens - 1, 0)
+            seen = True
+        alive = self._gcs_tokens > 0
+        if not seen or alive == was_alive:
+            return
+        for b in self.bridges.values():
+            b.gcs_lost_wall = None if alive else now
+        if alive:
+            log.info("ground station alive")
+        else:
+            log.warning("ground station lost")
+
     def _declare(self, mission: Mission) -> None:
         """Subscribe to exactly the in-neighbours' states; publishers and liveliness tokens."""
         wanted = {j for b in self.bridges.values() for j in b.in_neighbours}
@@ -172,6 +196,10 @@ class BridgeHost:
         for j in wanted - set(self._subscribers):
             self._subscribers[j] = self.session.declare_subscriber(
                 keys.agent_state(mission.fleet, j), zenoh.handlers.RingChannel(RING)
+            )
+        if self._gcs_sub is None:
+            self._gcs_sub = self.session.liveliness().declare_subscriber(
+                keys.alive(mission.fleet, "gcs"), zenoh.handlers.FifoChannel(64), history=True
             )
         for b in self.bridges.values():
             if b.agent_id in mission.agents and b.agent_id not in self._nearby_subs:
@@ -268,7 +296,7 @@ class BridgeHost:
 
     def _decide(self, b: Bridge, now: float) -> None:
         setpoint, query = b.decide(now)
-        if setpoint is not None and b.status == "active":
+        if setpoint is not None:  # covering or holding: never closer than the separation
             setpoint = b.separated(setpoint, now)
         if b.mission is not None and b.mission.phase in ("coverage", "hold") and b.link_ok(now):
             st = b.stats

@@ -193,6 +193,9 @@ MISSION_FORMAT = "covernet.mission/1"
 #: Vehicles one proximity report may hold.
 MAX_NEARBY = 256
 PHASES = ("standby", "coverage", "hold", "land", "rtl")
+#: What bridges in coverage do when the ground station vanishes (the fleet file's
+#: ``mission.on_gcs_loss``).
+GCS_LOSS_POLICIES = ("continue", "hold")
 
 
 @dataclass(frozen=True)
@@ -227,6 +230,8 @@ class Mission:
         sensor_margin_m: how far zone queries widen the zone (a cache against re-querying).
         stale_after_s: a neighbour state older than this (simulated seconds) is stale.
         agents: every agent's spec, by id.
+        on_gcs_loss: ``"continue"`` covering or ``"hold"`` position while no ground station is
+            alive (one of GCS_LOSS_POLICIES).
         separation: how bridges keep their vehicles apart, from what the proximity sensor
             (``world/nearby/<id>``) reports; None: the paper's law as written.
     """
@@ -243,6 +248,7 @@ class Mission:
     stale_after_s: float
     agents: dict[int, AgentSpec]
     separation: SeparationParams | None = None
+    on_gcs_loss: str = "continue"
 
     def encode(self) -> bytes:
         agents = {}
@@ -269,6 +275,8 @@ class Mission:
         }
         if self.separation is not None:
             doc["separation"] = asdict(self.separation)
+        if self.on_gcs_loss != "continue":
+            doc["on_gcs_loss"] = self.on_gcs_loss
         return json.dumps(doc, separators=(",", ":")).encode()
 
     @staticmethod
@@ -333,12 +341,20 @@ class Mission:
             stale_after_s=_positive(doc, "stale_after_s", 3600.0),
             agents=agents,
             separation=_separation(doc.get("separation")),
+            on_gcs_loss=_choice(doc, "on_gcs_loss", GCS_LOSS_POLICIES, "continue"),
         )
 
     def with_phase(self, phase: str) -> Mission:
         if phase not in PHASES:
             raise ValueError(f"phase must be one of {PHASES}")
         return replace(self, phase=phase)
+
+
+def _choice(doc: dict, name: str, allowed: tuple[str, ...], default: str) -> str:
+    value = doc.get(name, default)
+    if value not in allowed:
+        raise CodecError(f"{name}: one of {', '.join(allowed)}")
+    return value
 
 
 def _separation(raw: Any) -> SeparationParams | None:

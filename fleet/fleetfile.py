@@ -8,6 +8,7 @@ flown. Every error is one line naming the file and the field, e.g.
     [fleet]      name
     [mission]    boundary, core, layers, altitude_m, epsilon, centroid, setpoint_rate_hz,
                  regeneration_sigma_m, regeneration_resolution, faces (n = 3),
+                 on_gcs_loss ("continue" | "hold"),
                  pole | poles | gains, and [mission.leaders] / [mission.followers] overrides,
                  [mission.separation] enabled, min_m, margin_m, horizon_s, gain, brake_m_s2,
                  sense_m
@@ -36,6 +37,7 @@ from covernet.layout import grid_positions, reference_grid
 from covernet.network import Network, build_network
 from covernet.separation import SeparationParams
 from covernet.targets import BUILTIN_SHAPES, Targets, builtin, load_csv
+from fleet.codecs import GCS_LOSS_POLICIES
 from fleet.errors import FleetFileError
 from fleet.signing import SigningKeyError, read_key_file
 
@@ -67,6 +69,9 @@ class Mission:
         faces: ``(F, 3)`` 0-based boundary triangles for n = 3 (None: convex hull).
         separation: how vehicles keep apart (:mod:`covernet.separation`); None flies the
             paper's law as written (``[mission.separation] enabled = false``).
+        on_gcs_loss: what the bridges do in coverage when the ground station vanishes:
+            ``"continue"`` (the law is decentralized: keep covering) or ``"hold"`` (hold
+            position until a ground station is back).
     """
 
     boundary: np.ndarray
@@ -82,6 +87,7 @@ class Mission:
     regeneration_resolution: int
     faces: np.ndarray | None
     separation: SeparationParams | None = None
+    on_gcs_loss: str = "continue"
 
     @property
     def dim(self) -> int:
@@ -351,6 +357,9 @@ def _mission(path: Path, data: Any) -> Mission:
         subtables[role] = _gains(sub, base or DEFAULT_GAINS[role])
         sub.finish()
     separation = _separation(_Table(path, "mission.separation", t.get("separation", {}, "table")))
+    on_gcs_loss = t.get("on_gcs_loss", "continue", "str")
+    if on_gcs_loss not in GCS_LOSS_POLICIES:
+        t.fail("on_gcs_loss", f"must be 'continue' or 'hold' (got {on_gcs_loss!r})")
     t.finish()
     return Mission(
         boundary=boundary,
@@ -366,6 +375,7 @@ def _mission(path: Path, data: Any) -> Mission:
         regeneration_resolution=int(resolution),
         faces=faces,
         separation=separation,
+        on_gcs_loss=on_gcs_loss,
     )
 
 

@@ -8,6 +8,7 @@ when the router restarts.
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import time
@@ -37,6 +38,19 @@ def client_config(router: str, config_path: Path | None = None) -> zenoh.Config:
         conf = zenoh.Config.from_json5(json.dumps({"mode": "client", "connect": {"endpoints": [router]}}))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
+
+
+def add_config_argument(parser: argparse.ArgumentParser) -> None:
+    """``--zenoh CONFIG``: this process's own Zenoh client config (a TLS certificate of its own,
+    see deploy/README.md), over the fleet file's ``[zenoh] config``."""
+    parser.add_argument(
+        "--zenoh",
+        type=Path,
+        default=None,
+        metavar="CONFIG",
+        help="Zenoh client config (JSON5, e.g. with this host's TLS certificate); "
+        "default: the fleet file's [zenoh] config, else a client of its router",
+    )
 
 
 def router_config(listen: list[str], config_path: Path | None = None) -> zenoh.Config:

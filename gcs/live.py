@@ -18,7 +18,7 @@ import numpy as np
 import zenoh
 
 from covernet.targets import write_csv
-from fleet import keys
+from fleet import keys, zsession
 from fleet.fleetfile import Fleet, load
 from fleet.zsession import ZenohUnavailableError, open_client, router_config
 from gcs import report
@@ -99,7 +99,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _on_signals(stop.set)
     try:
-        session = open_client(fleet.zenoh.router, fleet.zenoh.config, args.zenoh_timeout_s, stop.is_set)
+        session = open_client(
+            fleet.zenoh.router, args.zenoh or fleet.zenoh.config, args.zenoh_timeout_s, stop.is_set
+        )
     except ZenohUnavailableError as exc:
         print(f"gcs run: error: {exc}", file=sys.stderr)
         return 1
@@ -169,7 +171,7 @@ def _land_and_close(gs: GroundStation, session: zenoh.Session, code: int, timeou
 
 def _client(args: argparse.Namespace) -> tuple[Fleet, zenoh.Session]:
     fleet = load(args.fleet)
-    return fleet, open_client(fleet.zenoh.router, fleet.zenoh.config, args.zenoh_timeout_s)
+    return fleet, open_client(fleet.zenoh.router, args.zenoh or fleet.zenoh.config, args.zenoh_timeout_s)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -677,6 +679,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="pick up a fleet that is already flying (no GUIDED/arm/takeoff)",
     )
     _add_record(r)
+    zsession.add_config_argument(r)
     r.add_argument("--zenoh-timeout-s", type=float, default=30.0, help="how long to wait for the router")
     r.set_defaults(func=cmd_run)
 
@@ -719,6 +722,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--fleet", type=Path, default=None, help=fleet_help)
     s.add_argument("--json", action="store_true", help="the raw status document")
     s.add_argument("--watch", type=float, default=0.0, metavar="S", help="refresh every S seconds")
+    zsession.add_config_argument(s)
     s.add_argument("--zenoh-timeout-s", type=float, default=10.0)
     s.set_defaults(func=cmd_status)
 
@@ -732,5 +736,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--mission", type=Path, default=None, help="with update: the new fleet file (same fleet and vehicles)"
     )
     c.add_argument("--fleet", type=Path, default=None, help=fleet_help)
+    zsession.add_config_argument(c)
     c.add_argument("--zenoh-timeout-s", type=float, default=10.0)
     c.set_defaults(func=cmd_cmd)

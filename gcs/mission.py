@@ -54,4 +54,5 @@ def mission_for(
         stale_after_s=stale_after_s,
         agents=agents,
         separation=m.separation,
+        on_gcs_loss=m.on_gcs_loss,
     )

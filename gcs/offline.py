@@ -13,6 +13,7 @@ from covernet.planning import Plan, plan
 from covernet.simulate import Flight, simulate
 from covernet.targets import Targets
 from fleet.fleetfile import Fleet, load
+from fleet.ids import parse_ids
 from gcs import plots, recorder, report
 from gcs.progress import Progress
 
@@ -241,12 +242,5 @@ def _positive(text: str) -> float:
     return value
 
 
-def agent_ids(text: str) -> list[int]:
-    """``13,45,51``: agent ids (an argparse type)."""
-    try:
-        ids = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a list of agent ids: {text!r}") from None
-    if not ids or min(ids) < 1:
-        raise argparse.ArgumentTypeError(f"agent ids start at 1 (got {text!r})")
-    return ids
+#: The argparse type of every agent list (13,45,51 or 40-45).
+agent_ids = parse_ids

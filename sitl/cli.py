@@ -14,7 +14,7 @@ from pathlib import Path
 from covernet.errors import CovernetError
 from fleet.errors import FleetError
 from fleet.fleetfile import load
-from fleet.zsession import ZenohUnavailableError
+from fleet.zsession import ZenohUnavailableError, add_config_argument
 from sitl.runner import Sitl, SitlOptions
 from sitl.simulator import PHYSICS
 
@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-world", action="store_true", help="do not connect to Zenoh or serve the world sensor"
     )
     parser.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time")
+    add_config_argument(parser)
     parser.add_argument(
         "--zenoh-timeout-s",
         type=float,
@@ -83,7 +84,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.targets is not None:
             fleet.targets(args.targets)  # validate now: a bad file is a one-line error
         options = SitlOptions(
-            args.physics, args.rate_hz, args.speedup, not args.no_world, args.targets, args.zenoh_timeout_s
+            args.physics,
+            args.rate_hz,
+            args.speedup,
+            not args.no_world,
+            args.targets,
+            args.zenoh_timeout_s,
+            args.zenoh,
         )
         keys = [fleet.signing_key] * len(fleet.vehicles) if fleet.signing_key is not None else None
         sitl = Sitl(fleet, options, keys)

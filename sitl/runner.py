@@ -9,6 +9,7 @@ import signal
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from fleet import keys
 from fleet.fleetfile import Fleet
@@ -36,6 +37,7 @@ class SitlOptions:
     world: bool = True
     targets_override: str | None = None
     zenoh_timeout_s: float = 30.0
+    zenoh_config: Path | None = None
 
 
 class Sitl:
@@ -70,7 +72,10 @@ class Sitl:
             targets, f.mission.dim, f.mission.regeneration_sigma_m, f.mission.regeneration_resolution
         )
         self.session = open_client(
-            f.zenoh.router, f.zenoh.config, self.options.zenoh_timeout_s, self.stop_event.is_set
+            f.zenoh.router,
+            self.options.zenoh_config or f.zenoh.config,
+            self.options.zenoh_timeout_s,
+            self.stop_event.is_set,
         )
         self.sensor = SensorService(self.session, f.name, world)
         sep = f.mission.separation

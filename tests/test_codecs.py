@@ -59,3 +59,19 @@ def test_round_trips() -> None:
     m = mission_for(load(), 3, "coverage")
     assert m.separation == SeparationParams()
     assert Mission.decode(m.encode()) == m
+
+
+def test_the_gcs_loss_policy_travels_with_the_mission_and_a_bad_one_is_refused() -> None:
+    from dataclasses import replace
+
+    from support import REPO
+
+    mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 3, "coverage")
+    assert mission.on_gcs_loss == "continue"
+    assert b"on_gcs_loss" not in mission.encode()  # the default is left out of the payload
+    held = replace(mission, on_gcs_loss="hold")
+    assert Mission.decode(held.encode()).on_gcs_loss == "hold"
+    doc = json.loads(held.encode())
+    doc["on_gcs_loss"] = "land"
+    with pytest.raises(CodecError, match="on_gcs_loss"):
+        Mission.decode(json.dumps(doc).encode())

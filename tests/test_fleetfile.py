@@ -114,6 +114,7 @@ def test_csv_world_relative_to_the_fleet_file(tmp_path: Path) -> None:
         ("gains = [1, 1, 1, 1]\n", None, "mission.gains"),
         ("pole = -1.0\ngains = [1, 2, 3, 4]\n", None, "mission.gains"),
         ("epsilon = 0.5\n", None, "mission.epsilon"),
+        ('on_gcs_loss = "land"\n', None, "mission.on_gcs_loss"),
         ("altitude_m = -3\n", None, "mission.altitude_m"),
         ("colour = 3\n", None, "mission.colour"),
         ('[world]\ntargets = "missing.csv"\n', None, "world.targets"),

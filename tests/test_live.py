@@ -27,6 +27,7 @@ from support import REPO, MavClient, Process, free_tcp_port, free_udp_base, writ
 from covernet.planning import plan
 from covernet.targets import write_csv
 from fleet import keys
+from fleet.codecs import AgentState, CodecError
 from fleet.fleetfile import Fleet, load
 from fleet.zsession import open_client
 
@@ -399,6 +400,82 @@ def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet)
     assert not any("disarmed" in e["text"] for e in s["events"])
 
 
+def _fleet_states(live: LiveFleet, seconds: float) -> dict[int, AgentState]:
+    """The newest state of every agent heard on Zenoh within ``seconds`` (no gcs needed)."""
+    got: dict[int, AgentState] = {}
+
+    def take(sample) -> None:
+        try:
+            st = AgentState.decode(sample.payload.to_bytes())
+        except CodecError:
+            return
+        got[st.agent_id] = st
+
+    sub = live.session.declare_subscriber(keys.all_agent_states(live.fleet.name), take)
+    try:
+        time.sleep(seconds)
+    finally:
+        sub.undeclare()
+    return dict(got)
+
+
+def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFleet) -> None:
+    """A new mission with ``on_gcs_loss = "hold"`` sends the fleet into transit; the gcs is
+    killed at once. The bridges see its liveliness token go, hold where they are (far from the
+    new plan) and say so; a new gcs takes the fleet over and it covers the new plan."""
+    text = live.path.read_text()
+    held = live.tmp / "hold.toml"
+    held.write_text(
+        text.replace("[mission]\n", '[mission]\non_gcs_loss = "hold"\n', 1)
+        .replace(
+            "boundary = [[-35.0, -35.0], [35.0, -35.0], [35.0, 35.0], [-35.0, 35.0]]",
+            "boundary = [[-45.0, -45.0], [45.0, -45.0], [45.0, 45.0], [-45.0, 45.0]]",
+        )
+        .replace("core = [0.0, 0.0]", "core = [10.0, 10.0]")
+    )
+    expected = load(held)
+    assert expected.mission.on_gcs_loss == "hold"
+    m = expected.mission
+    desired = plan(
+        expected.network, live.fleet.targets(), m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
+    ).desired_positions
+    out = _update(live, held)
+    assert out.returncode == 0, out.stderr
+    time.sleep(0.3)  # the new mission on its way to every bridge
+    live.procs["gcs"].kill()  # SIGKILL in transit
+    live.expected_dead = {"gcs"}
+    live.path.write_text(held.read_text())
+    time.sleep(3.0)  # GCS_LOSS_S and the vehicles' braking
+    first = _fleet_states(live, 1.0)
+    assert len(first) == live.fleet.network.n_agents
+    assert all(st.status == "hold" for st in first.values()), {a: st.status for a, st in first.items()}
+    time.sleep(2.0)
+    second = _fleet_states(live, 1.0)
+    moved = {a: float(np.linalg.norm(np.subtract(second[a].pos_m, first[a].pos_m))) for a in first}
+    speed = {a: float(np.linalg.norm(second[a].vel_m_s)) for a in second}
+    worst = sorted(moved, key=moved.get)[-3:]
+    # holding, not covering: still to within what the braking and the separation leave
+    assert max(moved.values()) < 0.5, [(a, moved[a], speed[a]) for a in worst]
+    assert max(speed.values()) < 0.3, [(a, moved[a], speed[a]) for a in worst]
+    far = max(np.linalg.norm(np.subtract(second[a].pos_m, desired[a - 1])) for a in second)
+    assert far > 2.0, far  # the new plan was not reached without a gcs
+    live.start(
+        "gcs", ["-m", "gcs", "run", "--fleet", str(live.path), "--record", str(live.tmp / "gcs-3.mcap")]
+    )
+    live.expected_dead = set()
+
+    def covering(s: dict) -> bool:
+        return all(
+            r["bridge"] == "active"
+            and r["pos"] is not None
+            and np.linalg.norm(np.subtract(r["pos"], desired[r["id"] - 1])) < 0.5
+            for r in s["agents"]
+        )
+
+    s = live.wait("the fleet to cover the new plan under a new gcs", covering, 60.0)
+    assert not any(t["text"].startswith(("arm done", "takeoff done")) for t in s["events"])
+
+
 def _set_param(live: LiveFleet, agent: int, name: str, value: float) -> None:
     c = MavClient(live.fleet.vehicle(agent).port, system_id=254)  # a second ground station
     try:
@@ -457,6 +534,38 @@ def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) 
         _set_param(live, agent, "SIM_LINK_DROP", 0)
         _set_param(live, agent, "SIM_LINK_DELAY", 0.0)
     assert not any(e["kind"] == "stage" and "timed out" in e["text"] for e in s["events"])
+
+
+def test_the_geofence_holds_a_vehicle_whose_target_lies_beyond_it(live: LiveFleet) -> None:
+    """Leader 1 sits at a corner of the square, 70.7 m from home, inside a 75 m fence; a new
+    mission over a 60 m square puts its target 84.9 m out. The autopilot pulls the target
+    inside (as ArduCopter's fence avoidance does) and the vehicle never crosses the circle;
+    with the old mission and fence back the fleet covers again."""
+    fence_m = 75.0
+    _set_param(live, 1, "FENCE_RADIUS", fence_m)
+    wide = live.tmp / "wide.toml"
+    wide.write_text(
+        live.original.replace(
+            "boundary = [[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]]",
+            "boundary = [[-60.0, -60.0], [60.0, -60.0], [60.0, 60.0], [-60.0, 60.0]]",
+        )
+    )
+    assert np.hypot(*load(wide).network.leader_positions[0][:2]) > fence_m + 5.0
+    out = _update(live, wide)
+    assert out.returncode == 0, out.stderr
+    farthest, row = 0.0, None
+    end = time.monotonic() + 12.0
+    while time.monotonic() < end:
+        row = next(r for r in live.status()["agents"] if r["id"] == 1)
+        farthest = max(farthest, float(np.hypot(row["pos"][0], row["pos"][1])))
+        time.sleep(0.3)
+    assert fence_m - 4.0 < farthest <= fence_m, farthest  # out to the fence, not beyond it
+    assert row["armed"] and row["mode"] == "GUIDED", row  # no breach, so no RTL
+    bigger = live.tmp / "bigger.toml"
+    out = _update(live, bigger)
+    assert out.returncode == 0, out.stderr
+    _set_param(live, 1, "FENCE_RADIUS", 300.0)
+    live.wait("the fleet covering the old mission again", _all_near_plan, 40.0)
 
 
 def test_a_restarted_router_is_found_again_by_everyone(live: LiveFleet) -> None:
