@@ -13,7 +13,7 @@ import sys
 from covernet.errors import CovernetError
 from fleet.errors import FleetError
 from fleet.zsession import ZenohUnavailableError
-from gcs import live, logreview, offline, secure
+from gcs import drill, live, logreview, offline, secure
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     live.register(sub)
     logreview.register(sub)
     secure.register(sub)
+    drill.register(sub)
     return parser
 
 

@@ -45,6 +45,8 @@ def cmd_router(args: argparse.Namespace) -> int:
         if args.listen is not None:
             conf.insert_json5("listen/endpoints", json.dumps([args.listen]))
         listen = ", ".join(json.loads(conf.get_json("listen/endpoints")) or ["(nothing)"])
+    if args.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
     stop = threading.Event()
     _on_signals(stop.set)
     try:
@@ -53,9 +55,10 @@ def cmd_router(args: argparse.Namespace) -> int:
         print(f"gcs router: error: cannot listen on {listen}: {exc}", file=sys.stderr)
         return 1
     log.info(
-        "Zenoh router for fleet %s listening on %s%s",
+        "Zenoh router for fleet %s listening on %s%s%s",
         fleet.name,
         listen,
+        f", joining {', '.join(args.connect)}" if args.connect else "",
         f" (config {config})" if config else "",
     )
     try:
@@ -652,6 +655,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--listen", default=None, help="endpoint to listen on (default: the fleet file's [zenoh] router)"
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="another router to join, e.g. a host's router joining the ground router "
+        "(deploy/zenoh-host-router.json5); repeatable",
     )
     p.set_defaults(func=cmd_router)
 
