@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import fleets as fleets_mod
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -123,6 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--fleet", type=Path, default=REPO / "deploy" / "fleet.toml", help="fleet file (default mission)"
     )
+    parser.add_argument(
+        "--layers",
+        default=None,
+        help="fly the fleet file with these follower layers instead, comma-separated (1,2,3: 9, 21, 57 agents)",
+    )
     parser.add_argument("--coverage-s", type=float, default=30.0, help="seconds of coverage to fly")
     parser.add_argument(
         "--bridges-per-process",
@@ -133,15 +140,26 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     results = {}
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
-        for per in args.bridges_per_process.split(","):
-            doc = run_up(args.fleet, args.coverage_s, per, Path(tmp) / f"up-{per}.json")
-            print("\n".join(report(doc, per)) + "\n", flush=True)
-            results[per] = {
-                "bridges": doc["processes"]["bridges"],
-                "sitl": doc["processes"].get("sitl"),
-                "resources": doc["resources"],
-                "flight": doc["flight"],
-            }
+        fleets = [("", args.fleet)]
+        if args.layers:
+            fleets = [
+                (
+                    f"layers={n}:",
+                    fleets_mod.fleet_with_layers(args.fleet, int(n), Path(tmp) / f"fleet-{n}.toml"),
+                )
+                for n in args.layers.split(",")
+            ]
+        for tag, fleet in fleets:
+            for per in args.bridges_per_process.split(","):
+                doc = run_up(fleet, args.coverage_s, per, Path(tmp) / f"up-{tag}{per}.json")
+                print("\n".join(report(doc, per)) + "\n", flush=True)
+                results[f"{tag}{per}"] = {
+                    "agents": len(doc["agents"]),
+                    "bridges": doc["processes"]["bridges"],
+                    "sitl": doc["processes"].get("sitl"),
+                    "resources": doc["resources"],
+                    "flight": doc["flight"],
+                }
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     return 0

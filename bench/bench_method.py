@@ -46,6 +46,7 @@ import numpy as np
 import osqp
 import scipy
 
+from covernet import metrics
 from covernet.gains import gains_from_poles
 from covernet.law import STATE_OK, Decision, FleetLaw, FollowerLaw
 from covernet.layout import reference_grid
@@ -395,6 +396,40 @@ def bench_batched(
     return Row("decide, batched (FleetLaw)", per, "µs/follower", detail, raw=dict(stats, followers=n_f))
 
 
+def bench_lloyd(
+    the_plan: Plan, pts: np.ndarray, intensity: np.ndarray, rng: np.random.Generator
+) -> list[Row]:
+    """One step of the centralized baseline (discrete Lloyd: every target to its nearest agent,
+    every agent to its cell's weighted centroid), which needs every agent's position, against
+    the paper's law, which needs n + 1 in-neighbours'. The step's cost is the whole fleet's;
+    one agent computing its own cell alone pays about the same, since finding which targets
+    are nearest to it means comparing them with every agent."""
+    net = the_plan.network
+    agents = the_plan.desired_positions[:, : net.dim] + rng.normal(0.0, PERTURB_M, (net.n_agents, net.dim))
+    calls = 5 if len(pts) > 100_000 else 30
+
+    def step(_: int) -> None:
+        metrics.lloyd(pts, intensity, agents, iterations=1)
+
+    stats = summary(time_calls(step, calls, None))
+    per = stats["median_s"] / net.n_agents * 1e6
+    return [
+        Row(
+            "Lloyd step, whole fleet (centralized)",
+            per,
+            "µs/agent",
+            f"median of {calls}: {format_seconds(stats['median_s'])} for {net.n_agents:,} agents and {len(pts):,} targets; "
+            f"each agent needs all {net.n_agents - 1:,} others' positions (the law: {net.dim + 1})",
+            raw=dict(
+                stats,
+                agents=net.n_agents,
+                positions_needed=net.n_agents - 1,
+                law_positions_needed=net.dim + 1,
+            ),
+        )
+    ]
+
+
 def fit_flight(spec: FleetSpec, tick_s: float | None) -> tuple[float, str]:
     """The flight to dry-run: ``spec.flight_s``, shortened for a heavy fleet so that its ticks
     (one whole-fleet decision each, ``tick_s``) fit the budget.
@@ -497,6 +532,14 @@ def bench_fleet(spec: FleetSpec, rng: np.random.Generator) -> FleetReport:
         lambda: [bench_batched(the_plan, index, regenerator, spec, rng)],
     )
     report.rows.extend(batched)
+    progress("  one Lloyd step (the centralized baseline)")
+    report.rows.extend(
+        guarded(
+            "Lloyd step, whole fleet (centralized)",
+            "µs/agent",
+            lambda: bench_lloyd(the_plan, pts, targets.intensity, rng),
+        )
+    )
     tick_s = batched[0].raw.get("median_s")
     if tick_s is None and spec.heavy:
         report.rows.append(Row("dry run", None, "x real time", "skipped: the batched decide did not run"))

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from bench.fleets import fleet_with_layers
 from fleet.codecs import AgentState, Coverage
 from fleet.fleetfile import Fleet, load
 from gcs import logreview
@@ -226,7 +227,7 @@ def live_rate(traffic: Traffic, path: Path, seconds: float) -> dict:
         "cpu_fraction_of_core": cpu / wall,
         "bytes": size,
         "bytes_per_agent_minute": size / (traffic.n * minutes),
-        "mb_per_hour_57_agents": size / minutes * 60 / 1e6,
+        "mb_per_hour": size / minutes * 60 / 1e6,
         "wall_s": wall,
     }
 
@@ -260,11 +261,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--live-s", type=float, default=None, help="seconds of paced recording (default 30, quick 8)"
     )
+    ap.add_argument(
+        "--layers", type=int, default=None, help="the default mission with this many layers (3: 57 agents)"
+    )
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     args = ap.parse_args(argv)
     size_mb = args.size_mb or (15.0 if args.quick else 150.0)
     live_s = args.live_s or (8.0 if args.quick else 30.0)
     fleet = load()
+    if args.layers is not None:
+        fleet = load(fleet_with_layers(fleet.path, args.layers, Path(tempfile.mkdtemp()) / "fleet.toml"))
     print(
         f"bench_recorder: {platform.python_version()}, {platform.machine()}, mission {fleet.name} "
         f"({fleet.network.n_agents} agents); traffic per log second: {fleet.network.n_agents} x (state {STATE_HZ:g} Hz + "
@@ -273,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     traffic = Traffic.build(fleet)
-    results: dict = {}
+    results: dict = {"agents": traffic.n}
     with tempfile.TemporaryDirectory(prefix="bench_recorder.") as tmp:
         fast = Path(tmp) / "fast.mcap"
         r = results["sustained"] = sustained(traffic, fast, size_mb)
@@ -287,13 +293,13 @@ def main(argv: list[str] | None = None) -> int:
         )
         r = results["live"] = live_rate(traffic, Path(tmp) / "live.mcap", live_s)
         print(
-            f"live 57-agent rate: {r['messages_per_s']:,.0f} messages/s, recorder CPU {r['cpu_fraction_of_core'] * 100:.1f}% "
+            f"live rate of {traffic.n} agents: {r['messages_per_s']:,.0f} messages/s, recorder CPU {r['cpu_fraction_of_core'] * 100:.1f}% "
             f"of one core over {r['log_s']:.0f} s",
             flush=True,
         )
         print(
             f"file size: {r['bytes_per_agent_minute'] / 1e3:.1f} kB per agent-minute "
-            f"({r['mb_per_hour_57_agents']:.0f} MB per hour of the 57-agent fleet)",
+            f"({r['mb_per_hour']:.0f} MB per hour of the {traffic.n}-agent fleet)",
             flush=True,
         )
         r = results["summary"] = summary_speed(fast)

@@ -592,7 +592,7 @@ def test_sigterm_lands_the_fleet(live: LiveFleet) -> None:
     log = gcs.log()
     assert "still armed" not in log
     assert "land: gcs stopping" in log
-    rc, doc, err = _log_summary(live.tmp / "gcs-2.mcap")  # closed cleanly: a complete log
+    rc, doc, err = _log_summary(live.tmp / "gcs-3.mcap")  # the last gcs, closed cleanly: a complete log
     assert rc == 0, err
     assert doc["complete"] is True and doc["warning"] is None
     assert any(e["text"].startswith("land") for e in doc["events"])

@@ -1,0 +1,336 @@
+"""Every benchmark of the project, one after the other on a quiet machine, and BENCHMARKS.md
+from their JSON: planning, decisions and the dry run, the decentralized law against a Lloyd
+step, sitl vehicles per core, the live fleet's rate, latency and CPU, the flight recorder —
+each over at least three fleet sizes — and the large live fleets.
+
+Run: ``bench/run [--quick] [--out BENCHMARKS.md] [--skip live,large]`` (about 15 minutes; quick
+about 5). Each benchmark's own output goes to stderr as it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bench import fleets
+
+REPO = Path(__file__).resolve().parent.parent
+PARTS = ("method", "sitl", "live", "recorder", "large")
+#: Follower layers of the live scaling table (9, 21, 57, 165 agents).
+LIVE_LAYERS = (1, 2, 3, 4)
+#: The large live fleets: (layers, speed factor): 489 and 1,461 agents, slower than real time.
+LARGE = ((5, 0.25), (6, 0.05))
+
+
+def say(text: str) -> None:
+    print(f"[bench/run {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+def run(args: list[str], timeout_s: float) -> float:
+    say(" ".join(args))
+    started = time.monotonic()
+    proc = subprocess.run([sys.executable, *args], cwd=REPO, stdout=sys.stderr, timeout=timeout_s)
+    if proc.returncode != 0:
+        raise SystemExit(f"bench/run: {' '.join(args)} failed with exit code {proc.returncode}")
+    return time.monotonic() - started
+
+
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem_gb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    return {
+        "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "memory_gb": round(mem_gb, 1),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "load": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+# ----------------------------------------------------------------------------- the parts
+
+
+def part_method(tmp: Path, quick: bool) -> dict:
+    out = tmp / "method.json"
+    run(["-m", "bench.bench_method", "--json", str(out), *(["--quick"] if quick else [])], 3600)
+    return json.loads(out.read_text())
+
+
+def part_sitl(tmp: Path, quick: bool) -> dict:
+    out = tmp / "sitl.json"
+    run(["-m", "bench.bench_sitl", "--json", str(out), *(["--quick"] if quick else [])], 3600)
+    return json.loads(out.read_text())
+
+
+def part_live(tmp: Path, quick: bool) -> dict:
+    out = tmp / "live.json"
+    layers = LIVE_LAYERS[:3] if quick else LIVE_LAYERS
+    coverage_s = "15" if quick else "25"
+    run(
+        [
+            "-m",
+            "bench.bench_live",
+            "--layers",
+            ",".join(map(str, layers)),
+            "--coverage-s",
+            coverage_s,
+            "--json",
+            str(out),
+        ],
+        3600,
+    )
+    return json.loads(out.read_text())
+
+
+def part_recorder(tmp: Path, quick: bool) -> dict:
+    out: dict = {}
+    for layers in (2, 3, 4):
+        path = tmp / f"recorder-{layers}.json"
+        run(["-m", "bench.bench_recorder", "--quick", "--layers", str(layers), "--json", str(path)], 1800)
+        out[str(layers)] = json.loads(path.read_text())
+    return out
+
+
+def part_large(tmp: Path, quick: bool) -> dict:
+    out: dict = {}
+    for layers, speed in LARGE[:1] if quick else LARGE:
+        fleet = fleets.fleet_with_layers(REPO / "deploy" / "fleet.toml", layers, tmp / f"fleet-{layers}.toml")
+        doc_path = tmp / f"large-{layers}.json"
+        cmd = ["-m", "gcs", "up", "--fleet", str(fleet), "--speedup", str(speed), "--until", "converged"]
+        cmd += ["--max-coverage-s", "40", "--json", str(doc_path)]
+        say(" ".join(cmd))
+        started = time.monotonic()
+        proc = subprocess.run(
+            [sys.executable, *cmd], cwd=REPO, stdout=sys.stderr, stderr=sys.stderr, timeout=3600
+        )
+        entry = {
+            "layers": layers,
+            "speedup": speed,
+            "exit_code": proc.returncode,
+            "wall_s": time.monotonic() - started,
+        }
+        if doc_path.exists():
+            doc = json.loads(doc_path.read_text())
+            entry.update(
+                agents=len(doc["agents"]),
+                outcome=doc.get("outcome"),
+                flight=doc.get("flight", {}),
+                bridges=doc["processes"]["bridges"],
+                sitl=doc["processes"].get("sitl"),
+                resources=doc["resources"],
+            )
+        out[str(layers)] = entry
+    return out
+
+
+# ------------------------------------------------------------------------------- the report
+
+
+def _v(value, fmt: str = "{:.3g}") -> str:
+    if value is None:
+        return "–"
+    return fmt.format(value) if isinstance(value, (int, float)) else str(value)
+
+
+def md_method(doc: dict) -> list[str]:
+    reports = doc.get("fleets") or doc.get("reports") or []
+    if not reports:
+        return ["(no method results)"]
+    metrics: list[str] = []
+    cells: dict[tuple[str, str], str] = {}
+    labels = []
+    for r in reports:
+        label = f"{r['agents']:,} agents ({r['followers']:,} followers, {r['targets']:,} targets)"
+        labels.append(label)
+        for row in r["rows"]:
+            if row["metric"] not in metrics:
+                metrics.append(row["metric"])
+            cells[(row["metric"], label)] = (
+                f"{_v(row['value'])} {row['unit']}" if row["value"] is not None else "–"
+            )
+    lines = ["| metric | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+    for m in metrics:
+        lines.append(f"| {m} | " + " | ".join(cells.get((m, lab), "–") for lab in labels) + " |")
+    return lines
+
+
+def md_law_vs_lloyd(doc: dict) -> list[str]:
+    lines = [
+        "| agents | the law, one follower (OSQP) | the law, one follower (closed form) | the law, batched | Lloyd step (whole fleet) | Lloyd per agent | positions each agent needs: law / Lloyd |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in doc.get("fleets") or doc.get("reports") or []:
+        rows = {row["metric"]: row for row in r["rows"]}
+
+        def val(prefix: str, rows: dict = rows) -> dict | None:
+            return next((row for m, row in rows.items() if m.startswith(prefix)), None)
+
+        osqp, closed = val("decide, single, osqp"), val("decide, single, closed")
+        batched, lloyd = val("decide, batched"), val("Lloyd step")
+        whole = None if lloyd is None or "median_s" not in lloyd["raw"] else lloyd["raw"]["median_s"] * 1e3
+        need = (
+            "–"
+            if lloyd is None
+            else f"{lloyd['raw'].get('law_positions_needed')} / {lloyd['raw'].get('positions_needed'):,}"
+        )
+        lines.append(
+            f"| {r['agents']:,} | {_v(osqp and osqp['value'])} µs | {_v(closed and closed['value'])} µs | "
+            f"{_v(batched and batched['value'])} µs/follower | {_v(whole)} ms | {_v(lloyd and lloyd['value'])} µs | {need} |"
+        )
+    return lines
+
+
+def md_sitl(doc: dict) -> list[str]:
+    lines = [
+        "| vehicles | flat out (× real time) | vehicles per core at real time | CPU per vehicle | LOCAL_POSITION_NED rate | missed |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in doc.get("sizes", []):
+        lines.append(
+            f"| {s['vehicles']:,} | {_v(s['real_time_factor_flat_out'])} | {_v(s['vehicles_per_core_real_time'], '{:.0f}')} | "
+            f"{_v(s['cpu_per_vehicle_pct'])} % | {_v(s['lpn_rate_hz'])} Hz | {_v(s['lpn_missed_pct'])} % |"
+        )
+    lat = doc.get("latency") or {}
+    if lat:
+        lines += [
+            "",
+            "Command round trip and world query: " + ", ".join(f"{k} {_v(v)}" for k, v in lat.items()),
+        ]
+    return lines
+
+
+def md_live(doc: dict) -> list[str]:
+    lines = [
+        "| agents | bridge processes | setpoints per vehicle (median) | ticks missed | latency p50 / p99 | all processes while covering | to 0.5 m of the plan | closest approach (sitl truth) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(doc.values(), key=lambda r: r.get("agents", 0)):
+        b, res, f = r["bridges"], r["resources"], r["flight"]
+        procs = res.get("agent-bridge", {}).get("processes")
+        lines.append(
+            f"| {r['agents']} | {_v(procs)} | {_v(b.get('setpoint_rate_hz_median'))} Hz | {_v(b.get('missed_pct'))} % | "
+            f"{_v(b.get('latency_ms_p50'))} / {_v(b.get('latency_ms_p99'))} ms | {_v(res.get('_coverage_cores'))} cores | "
+            f"{_v(f.get('converged_0p5_s'))} s | {_v(f.get('min_separation_m'))} m |"
+        )
+    return lines
+
+
+def md_recorder(doc: dict) -> list[str]:
+    lines = [
+        "| agents | messages/s at the live rate | recorder CPU at the live rate | file size | sustained write | `gcs log summary` |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in sorted(doc.values(), key=lambda r: r["agents"]):
+        live, sus, summ = r["live"], r["sustained"], r["summary"]
+        agents = r["agents"]
+        lines.append(
+            f"| {agents} | {live['messages_per_s']:,.0f} | {live['cpu_fraction_of_core'] * 100:.1f} % of a core | "
+            f"{live['bytes_per_agent_minute'] / 1e3:.0f} kB per agent-minute ({live['mb_per_hour']:.0f} MB/h) | "
+            f"{sus['messages_per_s']:,.0f} messages/s | {summ['s_per_gb']:.0f} s per GB |"
+        )
+    return lines
+
+
+def md_large(doc: dict) -> list[str]:
+    lines = [
+        "| agents | speed factor | outcome | to 0.5 m of the plan (simulated s) | setpoints per vehicle (median, wall Hz) | ticks missed | sitl real-time factor | processes | wall time |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(doc.values(), key=lambda r: r["layers"]):
+        if "agents" not in r:
+            lines.append(
+                f"| {r['layers']} layers | {r['speedup']} | exit {r['exit_code']}, no summary | | | | | | {r['wall_s']:.0f} s |"
+            )
+            continue
+        b, f, s = r["bridges"], r["flight"], r.get("sitl") or {}
+        procs = sum(
+            e.get("processes", 0)
+            for k, e in r["resources"].items()
+            if not k.startswith("_") and isinstance(e, dict)
+        )
+        lines.append(
+            f"| {r['agents']:,} | {r['speedup']} | {r['outcome']} | {_v(f.get('converged_0p5_s'))} | "
+            f"{_v(b.get('setpoint_rate_hz_median'))} | {_v(b.get('missed_pct'))} % | {_v(s.get('real_time_factor'))} | {procs} | {r['wall_s']:.0f} s |"
+        )
+    return lines
+
+
+def render(results: dict, info: dict, command: str, durations: dict) -> str:
+    out = [
+        "# Benchmarks",
+        "",
+        f"Written by `{command}` on {info['date']} — {info['cpu']}, {info['cores']} cores, {info['memory_gb']} GiB, "
+        f"Python {info['python']} ({info['platform']}); load average at the start {info['load']}.",
+        "Every figure below is reproduced by running the same command; on this shared 2-core machine the live",
+        "figures move by ±40 % with the machine's load (see the README).",
+        "",
+    ]
+    sections = [
+        ("method", "The method: planning, decisions, dry run (`bench.bench_method`)", md_method),
+        ("method", "The decentralized law against a Lloyd step (same run)", md_law_vs_lloyd),
+        ("sitl", "sitl: vehicles per core (`bench.bench_sitl`)", md_sitl),
+        ("live", "The live fleet, real time (`bench.bench_live --layers ...`)", md_live),
+        ("recorder", "The flight recorder (`bench.bench_recorder --layers ...`)", md_recorder),
+        ("large", "Large live fleets, slower than real time (`gcs up --speedup`)", md_large),
+    ]
+    for key, title, fn in sections:
+        out += [f"## {title}", ""]
+        if key not in results:
+            out += ["(not run this time)", ""]
+            continue
+        out += [*fn(results[key]), "", f"({durations.get(key, 0):.0f} s)", ""]
+    notes = REPO / "bench" / "NOTES.md"
+    if notes.exists():
+        out += [notes.read_text().rstrip(), ""]
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer sizes and samples (about 5 minutes)")
+    ap.add_argument(
+        "--out", type=Path, default=REPO / "BENCHMARKS.md", help="the report (default BENCHMARKS.md)"
+    )
+    ap.add_argument("--skip", default="", help=f"parts to leave out, comma-separated ({', '.join(PARTS)})")
+    ap.add_argument("--json", type=Path, default=None, help="also keep every result as JSON")
+    args = ap.parse_args(argv)
+    skip = {s for s in args.skip.split(",") if s}
+    if skip - set(PARTS):
+        ap.error(f"--skip takes {', '.join(PARTS)}")
+    info = machine()
+    results: dict = {}
+    durations: dict = {}
+    with tempfile.TemporaryDirectory(prefix="bench-run-") as tmp:
+        for part in PARTS:
+            if part in skip:
+                continue
+            started = time.monotonic()
+            results[part] = globals()[f"part_{part}"](Path(tmp), args.quick)
+            durations[part] = time.monotonic() - started
+    command = "bench/run" + (" --quick" if args.quick else "") + (f" --skip {args.skip}" if args.skip else "")
+    args.out.write_text(render(results, info, command, durations))
+    if args.json:
+        args.json.write_text(json.dumps({"machine": info, "results": results}, indent=1))
+    say(f"wrote {args.out} ({sum(durations.values()):.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
