@@ -32,7 +32,8 @@ POSITION_MASK = 0b110111111000
 COMPONENT_ID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 #: Neighbour positions within this of the last decision's reuse it, metres.
 REUSE_TOL_M = 1e-4
-#: No LOCAL_POSITION_NED for this long (wall seconds) and the vehicle link counts as lost.
+#: No LOCAL_POSITION_NED for this long (simulated seconds; wall seconds at real time) and the
+#: vehicle link counts as lost.
 LINK_TIMEOUT_S = 1.0
 #: A proximity reading stands until the next one (the sensor sends an empty one when the last
 #: vehicle leaves); one older than this (simulated seconds) is too old to carry forward and
@@ -256,7 +257,8 @@ class Bridge:
         )
 
     def link_ok(self, now_wall: float) -> bool:
-        return self.pos_m is not None and now_wall - self.position_wall <= LINK_TIMEOUT_S
+        scale = min(self.mission.time_scale, 1.0) if self.mission is not None else 1.0
+        return self.pos_m is not None and now_wall - self.position_wall <= LINK_TIMEOUT_S / scale
 
     # ----------------------------------------------------------------------------- Zenoh in
 

@@ -3,8 +3,8 @@ from their JSON: planning, decisions and the dry run, the decentralized law agai
 step, sitl vehicles per core, the live fleet's rate, latency and CPU, the flight recorder —
 each over at least three fleet sizes — and the large live fleets.
 
-Run: ``bench/run [--quick] [--out BENCHMARKS.md] [--skip live,large]`` (about 15 minutes; quick
-about 5). Each benchmark's own output goes to stderr as it runs.
+Run: ``bench/run [--quick] [--large] [--out BENCHMARKS.md] [--skip live,...]`` (about 15
+minutes; quick about 5; ``--large`` adds the 489- and 1,461-agent live fleets, an hour). Each benchmark's own output goes to stderr as it runs.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import argparse
 import datetime as dt
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -21,13 +20,15 @@ import time
 from pathlib import Path
 
 from bench import fleets
+from bench.bench_method import machine_info
 
 REPO = Path(__file__).resolve().parent.parent
 PARTS = ("method", "sitl", "live", "recorder", "large")
-#: Follower layers of the live scaling table (9, 21, 57, 165 agents).
-LIVE_LAYERS = (1, 2, 3, 4)
-#: The large live fleets: (layers, speed factor): 489 and 1,461 agents, slower than real time.
-LARGE = ((5, 0.25), (6, 0.05))
+#: Follower layers of the live scaling table at real time (9, 21, 57 agents; at 165 the sitl
+#: falls to a few per cent of real time on 2 cores, see the large fleets).
+LIVE_LAYERS = (1, 2, 3)
+#: The large live fleets: (layers, speed factor): 165, 489 and 1,461 agents, slower than real time.
+LARGE = ((4, 0.25), (5, 0.1), (6, 0.03))
 
 
 def say(text: str) -> None:
@@ -44,24 +45,12 @@ def run(args: list[str], timeout_s: float) -> float:
 
 
 def machine() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    mem_gb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    return {
-        "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "memory_gb": round(mem_gb, 1),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "load": [round(x, 2) for x in os.getloadavg()],
-    }
+    """bench_method's machine description, with the memory and the load at the start."""
+    info = machine_info()
+    info["memory_gb"] = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
+    info["load"] = [round(x, 2) for x in os.getloadavg()]
+    info["date"] = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return info
 
 
 # ----------------------------------------------------------------------------- the parts
@@ -81,7 +70,7 @@ def part_sitl(tmp: Path, quick: bool) -> dict:
 
 def part_live(tmp: Path, quick: bool) -> dict:
     out = tmp / "live.json"
-    layers = LIVE_LAYERS[:3] if quick else LIVE_LAYERS
+    layers = LIVE_LAYERS
     coverage_s = "15" if quick else "25"
     run(
         [
@@ -309,9 +298,14 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, default=REPO / "BENCHMARKS.md", help="the report (default BENCHMARKS.md)"
     )
     ap.add_argument("--skip", default="", help=f"parts to leave out, comma-separated ({', '.join(PARTS)})")
+    ap.add_argument(
+        "--large",
+        action="store_true",
+        help="also fly the 5- and 6-layer fleets live, slower than real time (an hour; see BENCHMARKS.md)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="also keep every result as JSON")
     args = ap.parse_args(argv)
-    skip = {s for s in args.skip.split(",") if s}
+    skip = {s for s in args.skip.split(",") if s} | (set() if args.large else {"large"})
     if skip - set(PARTS):
         ap.error(f"--skip takes {', '.join(PARTS)}")
     info = machine()
@@ -324,7 +318,12 @@ def main(argv: list[str] | None = None) -> int:
             started = time.monotonic()
             results[part] = globals()[f"part_{part}"](Path(tmp), args.quick)
             durations[part] = time.monotonic() - started
-    command = "bench/run" + (" --quick" if args.quick else "") + (f" --skip {args.skip}" if args.skip else "")
+    command = (
+        "bench/run"
+        + (" --quick" if args.quick else "")
+        + (" --large" if args.large else "")
+        + (f" --skip {args.skip}" if args.skip else "")
+    )
     args.out.write_text(render(results, info, command, durations))
     if args.json:
         args.json.write_text(json.dumps({"machine": info, "results": results}, indent=1))

@@ -26,6 +26,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+#: The farthest a setpoint is sent away from one vehicle, metres. Unbounded, the pushes in a
+#: crowd feed on themselves (a bigger push, a faster vehicle, a larger acting distance, a
+#: bigger push...): a dense 489-agent fleet ran away in the dry run.
+MAX_AWAY_M = 4.0
+
+
 @dataclass(frozen=True)
 class SeparationParams:
     """Attributes:
@@ -99,7 +105,7 @@ def separate_one(
         )
         if d >= act:
             continue
-        want = params.gain * (act - d)
+        want = min(params.gain * (act - d), MAX_AWAY_M)
         along = float(offset @ u)
         if along < want:
             offset = offset + (want - along) * u

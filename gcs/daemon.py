@@ -112,7 +112,10 @@ class GroundStation:
         if recorder is not None:
             recorder.plan(0, self.plan, targets)
         self.vehicles = VehicleLinks(
-            fleet, position_rate_hz=SNAPSHOT_RATE_HZ, tap=self._record_mavlink if recorder else None
+            fleet,
+            position_rate_hz=SNAPSHOT_RATE_HZ,
+            tap=self._record_mavlink if recorder else None,
+            time_scale=time_scale,
         )
         self.stop_event = threading.Event()
         self.inbox: collections.deque = collections.deque(maxlen=200_000)
@@ -421,11 +424,18 @@ class GroundStation:
             self.stage_started = now
             self._resent_at = -math.inf
             return
-        if now - self.stage_started > stage.timeout_s:
-            self.stage_failed = (
-                f"stage {stage.name} timed out after {stage.timeout_s:.0f} s; late: {_ids(late)}"
-            )
+        limit_s = self._stage_limit_s(stage)
+        if now - self.stage_started > limit_s:
+            self.stage_failed = f"stage {stage.name} timed out after {limit_s:.0f} s; late: {_ids(late)}"
             self.event("stage", self.stage_failed)
+
+    def _stage_limit_s(self, stage: Stage) -> float:
+        """A stage's timeout in wall seconds: the vehicles' stages (GUIDED, arming, takeoff,
+        coverage start) take simulated time, so a fleet simulated slower than real time gets
+        proportionally longer; starting processes and links is wall time."""
+        if stage.name in ("probe", "links"):
+            return stage.timeout_s
+        return stage.timeout_s / min(self.time_scale, 1.0)
 
     def _probe(self, now: float, stage: Stage) -> bool:
         """Is the fleet already flying a mission (a restarted gcs)? Bridges that have one

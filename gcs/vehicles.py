@@ -33,7 +33,8 @@ WANTED = frozenset(
         M.MAVLINK_MSG_ID_STATUSTEXT,
     }
 )
-#: A vehicle whose heartbeat is older than this (wall seconds) is reported lost.
+#: A vehicle whose heartbeat is older than this (simulated seconds: wall seconds at real time)
+#: is reported lost.
 HEARTBEAT_TIMEOUT_S = 3.0
 
 
@@ -57,9 +58,11 @@ class VehicleView:
     arrivals: deque = field(default_factory=lambda: deque(maxlen=200))
     texts: deque = field(default_factory=lambda: deque(maxlen=20))
     acks: dict[int, int] = field(default_factory=dict)
+    #: HEARTBEAT_TIMEOUT_S in wall seconds (longer for a fleet simulated slower than real time)
+    timeout_wall_s: float = HEARTBEAT_TIMEOUT_S
 
     def alive(self, now: float) -> bool:
-        return now - self.heartbeat_wall <= HEARTBEAT_TIMEOUT_S
+        return now - self.heartbeat_wall <= self.timeout_wall_s
 
     def rate_hz(self, now: float, window_s: float = 2.0) -> float:
         """Messages per wall second over the last ``window_s`` (the link's quality)."""
@@ -82,6 +85,7 @@ class VehicleLinks:
         fleet: Fleet,
         position_rate_hz: float = 10.0,
         tap: Callable[[int, object, str], None] | None = None,
+        time_scale: float = 1.0,
     ) -> None:
         self.fleet = fleet
         self.position_rate_hz = position_rate_hz
@@ -99,7 +103,9 @@ class VehicleLinks:
                     wanted=wanted,
                 )
             )
-            self.views.append(VehicleView(v.agent_id, v.system_id))
+            view = VehicleView(v.agent_id, v.system_id)
+            view.timeout_wall_s = HEARTBEAT_TIMEOUT_S / min(time_scale, 1.0)
+            self.views.append(view)
         self._last_heartbeat = -math.inf
         self._rate_asked = np.full(len(self.links), -math.inf)
         self.events: list[tuple[int, str]] = []

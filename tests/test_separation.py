@@ -153,3 +153,25 @@ def test_the_bridge_ignores_an_empty_or_too_old_reading_and_counts_the_old_one()
     bridge.nearby = Nearby(6, 10.0, *close)
     assert bridge.separated(sp, 100.0)[0] < 0.0
     assert bridge.nearby_stale == 1
+
+
+def test_a_dense_fleet_does_not_run_away(tmp_path) -> None:
+    """489 agents in the default square (5 layers, 500 targets: many crowded zones). Unbounded,
+    the pushes fed on themselves and the fleet left for hundreds of kilometres within 8 s of
+    the dry run; bounded by MAX_AWAY_M, everyone stays near the square."""
+    text = (REPO / "deploy" / "fleet.toml").read_text().replace("layers = 3 ", "layers = 5 ", 1)
+    (tmp_path / "fleet.toml").write_text(text)
+    fleet = load(tmp_path / "fleet.toml")
+    m = fleet.mission
+    assert fleet.network.n_agents == 489
+    flight = simulate(
+        fleet.network,
+        fleet.targets(),
+        m.leader_gains,
+        fleet.spawn_positions(),
+        duration_s=8.0,
+        follower_gains=m.follower_gains,
+        separation=m.separation,
+    )
+    assert np.isfinite(flight.positions).all()
+    assert np.abs(flight.positions[..., :2]).max() < 80.0
