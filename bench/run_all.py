@@ -212,10 +212,10 @@ def md_live(doc: dict) -> list[str]:
     ]
     for r in sorted(doc.values(), key=lambda r: r.get("agents", 0)):
         b, res, f = r["bridges"], r["resources"], r["flight"]
-        procs = res.get("agent-bridge", {}).get("processes")
+        procs = res.get("by_kind", {}).get("agent-bridge", {}).get("processes")
         lines.append(
             f"| {r['agents']} | {_v(procs)} | {_v(b.get('setpoint_rate_hz_median'))} Hz | {_v(b.get('missed_pct'))} % | "
-            f"{_v(b.get('latency_ms_p50'))} / {_v(b.get('latency_ms_p99'))} ms | {_v(res.get('_coverage_cores'))} cores | "
+            f"{_v(b.get('latency_ms_p50'))} / {_v(b.get('latency_ms_p99'))} ms | {_v(res.get('coverage_cores'))} cores | "
             f"{_v(f.get('converged_0p5_s'))} s | {_v(f.get('min_separation_m'))} m |"
         )
     return lines
@@ -249,11 +249,7 @@ def md_large(doc: dict) -> list[str]:
             )
             continue
         b, f, s = r["bridges"], r["flight"], r.get("sitl") or {}
-        procs = sum(
-            e.get("processes", 0)
-            for k, e in r["resources"].items()
-            if not k.startswith("_") and isinstance(e, dict)
-        )
+        procs = sum(e.get("processes", 0) for e in r["resources"].get("by_kind", {}).values())
         lines.append(
             f"| {r['agents']:,} | {r['speedup']} | {r['outcome']} | {_v(f.get('converged_0p5_s'))} | "
             f"{_v(b.get('setpoint_rate_hz_median'))} | {_v(b.get('missed_pct'))} % | {_v(s.get('real_time_factor'))} | {procs} | {r['wall_s']:.0f} s |"
