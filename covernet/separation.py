@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-
 #: The farthest a setpoint is sent away from one vehicle, metres. Unbounded, the pushes in a
 #: crowd feed on themselves (a bigger push, a faster vehicle, a larger acting distance, a
 #: bigger push...): a dense 489-agent fleet ran away in the dry run.
