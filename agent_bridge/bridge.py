@@ -54,7 +54,7 @@ WANTED = frozenset(
     }
 )
 #: States a neighbour must report for its position to be used.
-USABLE = frozenset({"standby", "active", "hold"})
+USABLE = frozenset({"standby", "active", "hold", "gcs-lost"})
 
 
 @dataclass
@@ -357,7 +357,9 @@ class Bridge:
                 self._gcs_hold = True
                 self.hold_setpoint = stopping_point(self.pos_m, self.vel_m_s, HOLD_DECEL_M_S2)
                 log.warning("agent %d: ground station lost; holding position", self.agent_id)
-            self.status, self.reason = "hold", "gcs lost"
+            # its own status: a new gcs that finds the fleet so takes it over in coverage, not
+            # in an operator's hold
+            self.status, self.reason = "gcs-lost", "holding until a ground station is back"
             return self.hold_setpoint, None
         if self._gcs_hold:
             self._gcs_hold, self.hold_setpoint = False, None

@@ -397,6 +397,7 @@ class AgentState:
         wall_time_s: the bridge's wall clock (Unix seconds) when it published.
         pos_m, vel_m_s: map frame.
         status: the bridge's state: ``no-mission``, ``standby``, ``active``, ``hold``,
+            ``gcs-lost`` (holding while no ground station is alive, as ``on_gcs_loss`` says),
             ``link-lost``, ``stopped``.
         rejected: inputs the bridge has refused so far (malformed or hostile Zenoh payloads
             of its process, bad MAVLink datagrams on its vehicle link).

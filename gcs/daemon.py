@@ -442,7 +442,9 @@ class GroundStation:
         publish their states; then this gcs takes the fleet over where it is, with a newer
         mission version, instead of bringing it up again. Returns True when the probe is over."""
         flying = [
-            s for s in self.states.values() if s.version >= 1 and s.status in ("active", "hold", "standby")
+            s
+            for s in self.states.values()
+            if s.version >= 1 and s.status in ("active", "hold", "standby", "gcs-lost")
         ]
         if not flying and now - self.stage_started < stage.timeout_s:
             return False
@@ -450,7 +452,7 @@ class GroundStation:
             return False  # a moment more to hear every bridge
         if flying:
             version = max(s.version for s in flying) + 1
-            phase = "coverage" if any(s.status == "active" for s in flying) else "hold"
+            phase = "coverage" if any(s.status in ("active", "gcs-lost") for s in flying) else "hold"
             self.mission = self._mission(version, phase)
             self.event(
                 "probe",

@@ -358,7 +358,7 @@ class Drill:
         self._kill("gcs")
         time.sleep(5.0)
         states = dict(self.watch.states)
-        want = "hold" if policy == "hold" else "active"
+        want = "gcs-lost" if policy == "hold" else "active"
         wrong = [a for a, st in states.items() if st.status != want]
         if wrong:
             raise DrillError(f"without a gcs, agents {wrong[:8]} report other than {want!r}")

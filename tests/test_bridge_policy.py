@@ -35,7 +35,7 @@ def test_with_hold_the_bridge_holds_where_it_is_once_the_gcs_is_gone_long_enough
     bridge.vel_m_s = np.array([2.5, 0.0, 0.0])  # stops 1.25 m on, braking at 2.5 m/s²
     setpoint, _ = bridge.decide(100.0 + GCS_LOSS_S + 0.1)
     assert np.allclose(setpoint, [6.25, 6.0, 10.0])
-    assert (bridge.status, bridge.reason) == ("hold", "gcs lost")
+    assert bridge.status == "gcs-lost"
     bridge.pos_m = np.array([5.2, 6.0, 10.0])  # braking on: the held point does not follow
     assert np.allclose(bridge.decide(100.0 + GCS_LOSS_S + 0.2)[0], [6.25, 6.0, 10.0])
     bridge.gcs_lost_wall = None
@@ -53,4 +53,4 @@ def test_with_continue_or_outside_coverage_the_gcs_loss_changes_nothing(phase: s
     assert (before[0] is None) == (after[0] is None)
     if before[0] is not None:
         assert np.array_equal(before[0], after[0])
-    assert bridge.reason != "gcs lost"
+    assert bridge.status != "gcs-lost"

@@ -448,7 +448,7 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
     time.sleep(3.0)  # GCS_LOSS_S and the vehicles' braking
     first = _fleet_states(live, 1.0)
     assert len(first) == live.fleet.network.n_agents
-    assert all(st.status == "hold" for st in first.values()), {a: st.status for a, st in first.items()}
+    assert all(st.status == "gcs-lost" for st in first.values()), {a: st.status for a, st in first.items()}
     time.sleep(2.0)
     second = _fleet_states(live, 1.0)
     moved = {a: float(np.linalg.norm(np.subtract(second[a].pos_m, first[a].pos_m))) for a in first}
