@@ -10,7 +10,7 @@ Zenoh keys and MAVLink parameters an operator has:
 * ``gcs``     SIGKILL of the ground station; a new one takes the fleet over (``on_gcs_loss``);
 * ``router``  SIGKILL of the Zenoh router; restart it;
 * ``vehicle`` the sitl stops answering for a vehicle for 8 s (``SIM_LINK_MUTE``);
-* ``links``   every link drops every 5th datagram and delays all by 40 ms (``SIM_LINK_DROP``,
+* ``links``   every link drops one datagram in 5 at random and delays all by 40 ms (``SIM_LINK_DROP``,
   ``SIM_LINK_DELAY``) while the fleet flies a smaller mission; then the original again.
 
 Safety is watched the whole time from the agents' own states on Zenoh (independent of the gcs):
@@ -403,9 +403,7 @@ class Drill:
 
     def _fault_links(self, r: FaultResult) -> None:
         n = self.fleet.network.n_agents
-        r.detail = (
-            "every link: every 5th datagram dropped, 40 ms delay, while a 20 % smaller mission is flown"
-        )
+        r.detail = "every link: one datagram in 5 dropped at random, 40 ms delay, while a 20 % smaller mission is flown"
         smaller = self.work / "smaller.toml"
         smaller.write_text(_scaled_mission(self.fleet.path.read_text(), 0.8))
         fault_sim = self.sim_s()

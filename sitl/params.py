@@ -70,7 +70,12 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("SIM_SPEEDUP", 1, 0.1, 100, _F, "the simulation's speed factor (read-only here)"),
     # fault injection, as ArduPilot SITL's SIM_* parameters: this vehicle's link only
     ParamSpec(
-        "SIM_LINK_DROP", 0, 0, 1000, _I16, "drop every k-th datagram to and from the vehicle (0: none)"
+        "SIM_LINK_DROP",
+        0,
+        0,
+        1000,
+        _I16,
+        "drop datagrams to and from the vehicle at random, one in k on average (0: none)",
     ),
     ParamSpec("SIM_LINK_DELAY", 0, 0, 2000, _F, "ms: delay every datagram to and from the vehicle"),
     ParamSpec(

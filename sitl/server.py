@@ -110,7 +110,9 @@ class VehicleServer:
         self._has_clients = np.zeros(n, dtype=bool)
         # SIM_LINK_*: a vehicle muted until (wall monotonic), datagram counts, delayed datagrams
         self._mute_until = np.zeros(n)
-        self._link_count = np.zeros(n, dtype=np.int64)
+        # random, not every k-th in turn: a fixed cycle can lock onto periodic traffic and drop
+        # the same reply every time (seen with PARAM_VALUE); seeded, so a run repeats
+        self._drop_rng = np.random.default_rng(20261213)
         self._delayed: list[tuple[float, int, int, bytes, tuple, bool]] = []
         self._delayed_seq = 0
         for v, vehicle in enumerate(sim.fleet.vehicles):
@@ -182,8 +184,7 @@ class VehicleServer:
             log.info("vehicle %d: link back after SIM_LINK_MUTE", self.sim.fleet.vehicles[v].agent_id)
         drop = int(params.value(v, "SIM_LINK_DROP"))
         if drop > 0:
-            self._link_count[v] += 1
-            if self._link_count[v] % drop == 0:
+            if self._drop_rng.random() * drop < 1.0:
                 self.counters[v].impaired += 1
                 return True
         delay_ms = params.value(v, "SIM_LINK_DELAY")

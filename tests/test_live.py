@@ -517,7 +517,7 @@ def test_a_lost_vehicle_is_reported_and_its_listeners_hold(live: LiveFleet) -> N
 def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) -> None:
     for agent in range(1, live.fleet.network.n_agents + 1):
         _set_param(live, agent, "SIM_LINK_DELAY", 40.0)  # every datagram 40 ms late, both ways
-        _set_param(live, agent, "SIM_LINK_DROP", 5)  # and every 5th lost
+        _set_param(live, agent, "SIM_LINK_DROP", 5)  # and one in 5 lost at random
     version = live.status()["mission_version"]
     bigger = live.tmp / "bigger.toml"
     bigger.write_text(live.original)
