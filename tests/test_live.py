@@ -561,8 +561,9 @@ def test_the_geofence_holds_a_vehicle_whose_target_lies_beyond_it(live: LiveFlee
         time.sleep(0.3)
     assert fence_m - 4.0 < farthest <= fence_m, farthest  # out to the fence, not beyond it
     assert row["armed"] and row["mode"] == "GUIDED", row  # no breach, so no RTL
-    bigger = live.tmp / "bigger.toml"
-    out = _update(live, bigger)
+    back = live.tmp / "back.toml"
+    back.write_text(live.original)
+    out = _update(live, back)
     assert out.returncode == 0, out.stderr
     _set_param(live, 1, "FENCE_RADIUS", 300.0)
     live.wait("the fleet covering the old mission again", _all_near_plan, 40.0)
