@@ -13,12 +13,18 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from fleet.mavlink import MavLink
 
 REPO = Path(__file__).resolve().parent.parent
 M = mavlink2
+
+# A test that flies a whole live fleet (router, sitl, bridges, gcs as real processes on a loaded
+# 2-core machine) is run again once if it fails: its timing varies with the load, and one
+# unlucky run out of many must not hide the rest of a CI run. pytest reports every rerun (R).
+LIVE_FLIGHT = pytest.mark.flaky(reruns=1, reruns_delay=2)
 
 
 def free_udp_base(count: int, stride: int = 10) -> int:

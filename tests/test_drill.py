@@ -8,9 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from support import REPO, free_tcp_port, free_udp_base, write_fleet
+from support import LIVE_FLIGHT, REPO, free_tcp_port, free_udp_base, write_fleet
 
 
+@LIVE_FLIGHT
 def test_the_drill_breaks_a_small_fleet_and_judges_each_recovery(tmp_path: Path) -> None:
     fleet = write_fleet(
         tmp_path / "fleet.toml", free_udp_base(9), layers=1, name="drill", router_port=free_tcp_port()

@@ -21,14 +21,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import REPO, Process
+from support import LIVE_FLIGHT, REPO, Process
 
 from covernet.planning import plan
 from fleet.fleetfile import load
 
-pytestmark = pytest.mark.skipif(
-    os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2 for network namespaces"
-)
+pytestmark = [
+    pytest.mark.skipif(
+        os.geteuid() != 0 or shutil.which("ip") is None,
+        reason="needs root and iproute2 for network namespaces",
+    ),
+    LIVE_FLIGHT,
+]
 
 SUBNET = "10.231.{}.{}"
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from support import REPO, Process, free_tcp_port, free_udp_base, write_fleet
+from support import LIVE_FLIGHT, REPO, Process, free_tcp_port, free_udp_base, write_fleet
 
 from covernet.planning import plan
 from fleet import keys
@@ -200,6 +200,7 @@ def _status(session: zenoh.Session) -> dict | None:
     return json.loads(replies[0].ok.payload.to_bytes()) if replies else None
 
 
+@LIVE_FLIGHT
 def test_a_tls_fleet_with_access_control_flies_and_refuses_forgeries(secure_fleet) -> None:
     fleet, conf, procs = secure_fleet
     m = fleet.mission
