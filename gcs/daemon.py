@@ -598,6 +598,9 @@ class GroundStation:
         dim = self.fleet.mission.dim
         return {
             "duration_s": round(float(t[-1]), 3),
+            # the longest the gcs's view of the whole fleet was missing (a starved gcs process,
+            # lost links): the settle times below are only as precise as this
+            "largest_view_gap_s": round(float(np.diff(t).max()) if len(t) > 1 else 0.0, 3),
             "converged_0p5_s": metrics.settle_time(t, err, 0.5),
             "converged_0p1_s": metrics.settle_time(t, err, 0.1),
             "settled_s": self.converged_sim_s,

@@ -594,6 +594,11 @@ def _print_summary(doc: dict) -> None:
             f"(agents {f.get('min_separation', {}).get('agents')} at {_num(f.get('min_separation', {}).get('t_s'))} s); "
             f"as the gcs saw it {_num(f.get('min_separation_observed_m'))} m",
         ]
+        if (f.get("largest_view_gap_s") or 0.0) > 1.0:
+            lines.append(
+                f"  the gcs's view of the fleet had a gap of {_num(f['largest_view_gap_s'])} s "
+                "(the gcs was starved of CPU or lost the links): its settle times are that uncertain"
+            )
     for kind, e in r["by_kind"].items():
         lines.append(
             f"  {kind:<13} {e['processes']:>3} process(es)  CPU {e['cpu_s']:8.1f} s  peak RSS {e['peak_rss_mb_max']:.0f} MB each, {e['peak_rss_mb_total']:.0f} MB in all"

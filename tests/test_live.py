@@ -119,10 +119,12 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     assert review["complete"] is True
     got = review["flight"]
     # Two observers of one flight: gcs up judges the gcs's MAVLink telemetry at 20 Hz, the log
-    # the bridges' own states. "Below 0.5 m and staying below" moves with one late sample of
-    # either (7.0 s against 7.64 s in one CI run, with the 0.1 m times 0.04 s apart): the 0.5 m
-    # times agree to a second, the final errors and the closest approach closely.
-    assert abs(got["converged_0p5_s"] - flight["converged_0p5_s"]) <= 1.0, (got, flight)
+    # the bridges' own timestamped states. "Below 0.5 m and staying below" moves with one late
+    # sample of either (7.0 s against 7.64 s in one CI run), and a gcs starved of CPU misses
+    # whole seconds of its view (an 8 s gap on a loaded machine put it at 11.95 s against the
+    # log's 7.2 s): the 0.5 m times agree to a second beyond the gcs's largest gap.
+    slack_s = 1.0 + flight["largest_view_gap_s"]
+    assert abs(got["converged_0p5_s"] - flight["converged_0p5_s"]) <= slack_s, (got, flight)
     assert abs(got["final_max_error_m"] - flight["final_max_error_m"]) <= 0.05
     assert abs(got["min_separation_m"] - flight["min_separation_observed_m"]) <= 0.3
     finals = {a["id"]: a["final_position"] for a in review["agents"]}
