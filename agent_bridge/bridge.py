@@ -291,7 +291,7 @@ class Bridge:
         own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)
         pos_m = self.pos_m + self.vel_m_s * own_age_s
         others = reading.pos_m + reading.vel_m_s * max(age_s, 0.0)
-        out = separate_one(setpoint, pos_m, self.vel_m_s, others, reading.vel_m_s, mission.separation)
+        out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation)
         if not np.array_equal(out, setpoint):
             self.separation_acts += 1
         return out

@@ -4,18 +4,27 @@ apart in the horizontal plane while the fleet flies the coverage law.
 The paper's law steers each follower to a convex combination of its in-neighbours and says
 nothing about the other agents: in transit from a take-off grid two agents of different zones
 came within 0.2 m of each other in the dry run. This layer needs only what an onboard
-proximity sensor (ADS-B In, Remote ID, a detect-and-avoid radar) reports: the positions and
-velocities of the vehicles within a few metres. For every vehicle ``j`` near agent ``i``,
-with ``u`` the horizontal unit vector from ``j`` to ``i``, ``d`` their distance and ``c`` their
-closing speed, the setpoint is moved so that its offset from the vehicle points away from
-``j`` by at least ``gain * (d_act - d)`` along ``u``, where ``d_act = min_m + margin_m +
-horizon_s * c + c**2 / (2 * brake_m_s2)`` (for ``c > 0``) grows with the closing speed: the
-distance the two cover before the correction acts, plus what they need to brake at the
-autopilot's acceleration limit (ArduCopter's WPNAV_ACCEL, 2.5 m/s² by default). The
-component across ``u`` is kept, so two agents slide past each other instead of stopping;
-with both doing it the correction is reciprocal. Far from everyone the setpoint is the law's,
-so the plan's convergence is untouched wherever the desired positions are at least
-``min_m + margin_m`` apart.
+proximity sensor (ADS-B In, Remote ID, a detect-and-avoid radar) reports: the positions of the
+vehicles within a few metres, and the agent's own velocity.
+
+It is a buffered Voronoi cell (Zhou, Wang, Bandyopadhyay and Schwager, "Fast, on-line collision
+avoidance for dynamic vehicles using buffered Voronoi cells", IEEE RA-L 2017), made for a
+position-controlled vehicle that needs time and room to stop. Each agent may move its setpoint
+towards a vehicle ``j`` at distance ``d`` by at most
+
+    limit_j = (d - min_m - margin_m) / 2 - horizon_s * s_j - s_j**2 / (2 * brake_m_s2)
+
+where ``s_j`` is its own speed towards ``j``: half of the gap beyond the distance to keep (``j``
+takes the other half), less what it covers before a correction reaches its autopilot
+(``horizon_s``: sensing age, control tick and link latency) and what it needs to brake at the
+autopilot's acceleration limit (ArduCopter's WPNAV_ACCEL, 2.5 m/s² by default). A negative
+limit sends the setpoint away (by at most :data:`MAX_AWAY_M`). The law's setpoint is projected
+onto the cell these half-planes bound, which keeps its part along the cell's faces, so two
+agents slide past each other instead of stopping. Because every half-plane leaves the agent's
+own position inside it while the pair is farther apart than ``min_m + margin_m``, and a shaped
+position target is approached without overshoot, the pair does not come closer than that.
+Far from everyone, and at any configuration whose agents are at least ``min_m + margin_m``
+apart (the plan's, for one), the setpoint is the law's, so the plan's fixed point is untouched.
 """
 
 from __future__ import annotations
@@ -25,10 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-#: The farthest a setpoint is sent away from one vehicle, metres. Unbounded, the pushes in a
-#: crowd feed on themselves (a bigger push, a faster vehicle, a larger acting distance, a
-#: bigger push...): a dense 489-agent fleet ran away in the dry run.
+#: The farthest a face sends a setpoint away from a vehicle, metres. Unbounded, a fast approach
+#: would send it tens of metres back, and in a crowd the pushes feed on themselves (a dense
+#: 489-agent fleet ran away in the dry run).
 MAX_AWAY_M = 4.0
+#: Projections onto the cell's faces per decision (the cell has a face per vehicle near).
+PROJECTION_ROUNDS = 20
 
 
 @dataclass(frozen=True)
@@ -36,30 +47,21 @@ class SeparationParams:
     """Attributes:
     min_m: the separation to keep, metres (horizontal).
     margin_m: kept beyond ``min_m`` at rest.
-    horizon_s: how far ahead closing speeds count, seconds.
-    gain: how hard the setpoint is pushed away per metre inside ``d_act``.
+    horizon_s: what an agent covers before its correction acts, as seconds of its own speed
+        towards the other (sensing age, control tick, link and autopilot latency).
     brake_m_s2: the deceleration the vehicle can count on (the autopilot's limit).
     sense_m: the proximity sensor's range (vehicles farther away are not reported).
     """
 
     min_m: float = 1.0
     margin_m: float = 0.2
-    horizon_s: float = 0.7
-    gain: float = 1.0
+    horizon_s: float = 0.3
     brake_m_s2: float = 2.5
     sense_m: float = 8.0
 
     def __post_init__(self) -> None:
-        if not (
-            self.min_m > 0
-            and self.margin_m >= 0
-            and self.horizon_s >= 0
-            and self.gain > 0
-            and self.brake_m_s2 > 0
-        ):
-            raise ValueError(
-                "separation: min_m, gain and brake_m_s2 must be > 0, margin_m and horizon_s >= 0"
-            )
+        if not (self.min_m > 0 and self.margin_m >= 0 and self.horizon_s >= 0 and self.brake_m_s2 > 0):
+            raise ValueError("separation: min_m and brake_m_s2 must be > 0, margin_m and horizon_s >= 0")
         if self.sense_m <= self.min_m + self.margin_m:
             raise ValueError("separation: sense_m must exceed min_m + margin_m")
 
@@ -69,7 +71,6 @@ def separate_one(
     pos_m: np.ndarray,
     vel_m_s: np.ndarray,
     others_pos_m: np.ndarray,
-    others_vel_m_s: np.ndarray,
     params: SeparationParams,
 ) -> np.ndarray:
     """One agent's corrected setpoint.
@@ -77,8 +78,8 @@ def separate_one(
     Args:
         setpoint_m: ``(3,)`` the law's setpoint, map frame.
         pos_m, vel_m_s: ``(3,)`` the agent's position and velocity.
-        others_pos_m, others_vel_m_s: ``(M, 3)`` the vehicles its sensor reports (any within
-            ``sense_m``; farther ones are ignored).
+        others_pos_m: ``(M, 3)`` the vehicles its sensor reports (any within ``sense_m``;
+            farther ones are ignored).
 
     Returns:
         ``(3,)`` the setpoint to send (the law's when nobody is near); altitude unchanged.
@@ -86,30 +87,36 @@ def separate_one(
     out = np.array(setpoint_m, dtype=float)
     if len(others_pos_m) == 0:
         return out
-    offset = out[:2] - pos_m[:2]
     rel = pos_m[None, :2] - np.asarray(others_pos_m, dtype=float)[:, :2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
-    rel_vel = vel_m_s[None, :2] - np.asarray(others_vel_m_s, dtype=float)[:, :2]
-    for k in np.argsort(dist):
-        d = dist[k]
-        if d > params.sense_m:
-            break
-        u = rel[k] / d if d > 1e-6 else np.array([1.0, 0.0])
-        closing = -float(rel_vel[k] @ u)
-        closing = max(closing, 0.0)
-        act = (
-            params.min_m
-            + params.margin_m
-            + closing * (params.horizon_s + closing / (2.0 * params.brake_m_s2))
-        )
-        if d >= act:
-            continue
-        want = min(params.gain * (act - d), MAX_AWAY_M)
-        along = float(offset @ u)
-        if along < want:
-            offset = offset + (want - along) * u
-    out[:2] = pos_m[:2] + offset
+    near = dist <= params.sense_m
+    if not near.any():
+        return out
+    rel, dist = rel[near], dist[near]
+    # unit vectors from each other vehicle to this one (any direction for one exactly here)
+    away = np.where(dist[:, None] > 1e-6, rel / np.maximum(dist, 1e-6)[:, None], [1.0, 0.0])
+    towards = np.maximum(-(away @ np.asarray(vel_m_s, dtype=float)[:2]), 0.0)
+    limit = (
+        (dist - params.min_m - params.margin_m) / 2.0
+        - params.horizon_s * towards
+        - towards**2 / (2.0 * params.brake_m_s2)
+    )
+    limit = np.maximum(limit, -MAX_AWAY_M)
+    out[:2] = pos_m[:2] + _project(out[:2] - pos_m[:2], away, limit)
     return out
+
+
+def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """``offset`` ``(2,)`` projected onto ``{o : -o . away_j <= limit_j}``: cyclic projection
+    onto the half-planes, the most violated first (exact for one or two active faces, and
+    bounded when a crowd leaves no room at all)."""
+    for _ in range(PROJECTION_ROUNDS):
+        excess = -(away @ offset) - limit
+        k = int(np.argmax(excess))
+        if excess[k] <= 1e-9:
+            break
+        offset = offset + excess[k] * away[k]
+    return offset
 
 
 def separate_fleet(
@@ -134,5 +141,5 @@ def separate_fleet(
         near.setdefault(int(a), []).append(int(b))
         near.setdefault(int(b), []).append(int(a))
     for i, js in near.items():
-        out[i] = separate_one(setpoints_m[i], pos_m[i], vel_m_s[i], pos_m[js], vel_m_s[js], params)
+        out[i] = separate_one(setpoints_m[i], pos_m[i], vel_m_s[i], pos_m[js], params)
     return out

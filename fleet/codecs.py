@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import math
 import struct
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -362,7 +362,7 @@ def _separation(raw: Any) -> SeparationParams | None:
         return None
     if not isinstance(raw, dict):
         raise CodecError("separation: not a table")
-    names = ("min_m", "margin_m", "horizon_s", "gain", "brake_m_s2", "sense_m")
+    names = [f.name for f in fields(SeparationParams)]
     try:
         return SeparationParams(**{k: _number(raw, k, limit=1000.0) for k in names})
     except ValueError as exc:

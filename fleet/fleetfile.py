@@ -10,7 +10,7 @@ flown. Every error is one line naming the file and the field, e.g.
                  regeneration_sigma_m, regeneration_resolution, faces (n = 3),
                  on_gcs_loss ("continue" | "hold"),
                  pole | poles | gains, and [mission.leaders] / [mission.followers] overrides,
-                 [mission.separation] enabled, min_m, margin_m, horizon_s, gain, brake_m_s2,
+                 [mission.separation] enabled, min_m, margin_m, horizon_s, brake_m_s2,
                  sense_m
     [vehicles]   spawn ("grid" | "list"), spacing_m, origin, mavlink_host, mavlink_base_port,
                  signing_key_file (a MAVLink 2 key in its own file),
@@ -388,7 +388,6 @@ def _separation(t: _Table) -> SeparationParams | None:
         "min_m": t.positive("min_m", d.min_m),
         "margin_m": t.get("margin_m", d.margin_m, "float"),
         "horizon_s": t.get("horizon_s", d.horizon_s, "float"),
-        "gain": t.positive("gain", d.gain),
         "brake_m_s2": t.positive("brake_m_s2", d.brake_m_s2),
         "sense_m": t.positive("sense_m", d.sense_m),
     }

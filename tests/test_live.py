@@ -36,10 +36,6 @@ pytestmark = [pytest.mark.slow, LIVE_FLIGHT]
 VICTIM = 6  # a first-layer follower: its descendants listen to it
 
 
-#: The closest approach a live flight of the default mission must keep (see its test), metres.
-LIVE_SEPARATION_FLOOR_M = 0.5
-
-
 def _ports_free(fleet: Fleet) -> list[str]:
     """The vehicle and router ports some process still holds (empty: every child is gone)."""
     held = []
@@ -97,14 +93,12 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     for agent in doc["agents"]:
         err = np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"]))
         assert err < 0.5, (agent["id"], err)
-    # the fleet file's [mission.separation], judged on the sitl's ground truth of the whole
-    # flight. It keeps 1.0 m in the dry runs (tests/test_separation.py) but not yet reliably live
-    # on a loaded 2-core machine (0.86-1.72 m over 25 flights: the sitl's guided-target shaping
-    # brakes more gently than the layer plans for, and a late tick delays the push), so what is
-    # asserted live is a floor far above the law as written (0.15 m) and below the goal.
-    assert flight["min_separation_m"] >= LIVE_SEPARATION_FLOOR_M, flight["min_separation"]
+    # the fleet file's [mission.separation] (1.0 m), judged on the sitl's ground truth of every
+    # physics step of the whole flight (1.65-1.66 m in the flights measured for README.md)
+    keep_m = load(fleet_path).mission.separation.min_m
+    assert flight["min_separation_m"] >= keep_m, flight["min_separation"]
     assert flight["min_separation"]["source"].startswith("sitl")
-    assert flight["min_separation_observed_m"] >= LIVE_SEPARATION_FLOOR_M - 0.1  # telemetry's view
+    assert flight["min_separation_observed_m"] >= keep_m - 0.1  # telemetry's view
     assert doc["processes"]["bridges"]["separation_acts"] > 0
     kinds = doc["resources"]["by_kind"]
     assert set(kinds) == {"router", "sitl", "agent-bridge", "gcs"}

@@ -8,7 +8,7 @@ from support import REPO
 
 from covernet import metrics
 from covernet.planning import plan
-from covernet.separation import SeparationParams, separate_fleet, separate_one
+from covernet.separation import MAX_AWAY_M, SeparationParams, separate_fleet, separate_one
 from covernet.simulate import simulate
 from covernet.targets import Targets
 from fleet.fleetfile import builtin_for, load
@@ -18,32 +18,52 @@ P = SeparationParams()
 
 def test_nobody_near_leaves_the_law_s_setpoint() -> None:
     sp = np.array([30.0, -4.0, 10.0])
-    out = separate_one(
-        sp, np.zeros(3), np.zeros(3), np.array([[P.sense_m + 1, 0, 10.0]]), np.zeros((1, 3)), P
-    )
+    out = separate_one(sp, np.zeros(3), np.zeros(3), np.array([[P.sense_m + 1, 0, 10.0]]), P)
     assert np.array_equal(out, sp)
-    assert np.array_equal(
-        separate_one(sp, np.zeros(3), np.zeros(3), np.zeros((0, 3)), np.zeros((0, 3)), P), sp
-    )
+    assert np.array_equal(separate_one(sp, np.zeros(3), np.zeros(3), np.zeros((0, 3)), P), sp)
+
+
+def test_a_setpoint_may_take_half_the_gap_beyond_the_distance_to_keep() -> None:
+    pos = np.array([0.0, 0.0, 10.0])
+    other = np.array([[5.2, 0.0, 10.0]])  # 4 m beyond min + margin, due east
+    out = separate_one(np.array([20.0, 0.0, 10.0]), pos, np.zeros(3), other, P)
+    assert out == pytest.approx([2.0, 0.0, 10.0])  # its half: the other vehicle takes the rest
+    short = np.array([1.5, 0.0, 10.0])  # asks for less than its half: untouched
+    assert np.array_equal(separate_one(short, pos, np.zeros(3), other, P), short)
 
 
 def test_a_setpoint_through_a_close_vehicle_is_turned_away_keeping_its_sideways_part() -> None:
     pos = np.array([0.0, 0.0, 10.0])
     other = np.array([[1.1, 0.0, 10.0]])  # just east, inside min + margin
     sp = np.array([20.0, 5.0, 10.0])  # the law wants to go east, through it
-    out = separate_one(sp, pos, np.zeros(3), other, np.zeros((1, 3)), P)
-    assert out[0] < pos[0]  # no longer towards the other vehicle
+    out = separate_one(sp, pos, np.zeros(3), other, P)
+    assert out[0] == pytest.approx((1.1 - 1.2) / 2)  # a little west: away from it
     assert out[1] == pytest.approx(5.0)  # the sideways part is kept: they slide past
     assert out[2] == 10.0
 
 
-def test_closing_fast_acts_from_further_away() -> None:
+def test_approaching_fast_leaves_room_to_react_and_brake() -> None:
     pos, sp = np.array([0.0, 0.0, 10.0]), np.array([20.0, 0.0, 10.0])
     other = np.array([[3.0, 0.0, 10.0]])
-    slow = separate_one(sp, pos, np.array([0.2, 0, 0]), other, np.zeros((1, 3)), P)
-    fast = separate_one(sp, pos, np.array([4.0, 0, 0]), other, np.zeros((1, 3)), P)
-    assert np.array_equal(slow, sp)  # 3 m apart, barely closing: nothing to do
-    assert fast[0] < 0.0  # 3 m apart closing at 4 m/s: brake
+    slow = separate_one(sp, pos, np.array([0.2, 0, 0]), other, P)
+    fast = separate_one(sp, pos, np.array([4.0, 0, 0]), other, P)
+    away_from = separate_one(sp, pos, np.array([-4.0, 0, 0]), other, P)
+    assert slow[0] == pytest.approx(0.9 - 0.2 * P.horizon_s - 0.04 / (2 * P.brake_m_s2))
+    assert away_from[0] == pytest.approx(0.9)  # speed away from it costs nothing
+    assert fast[0] == pytest.approx(0.9 - 4.0 * P.horizon_s - 16 / (2 * P.brake_m_s2))  # back: brake
+    very_fast = separate_one(sp, pos, np.array([9.0, 0, 0]), other, P)
+    assert very_fast[0] == pytest.approx(-MAX_AWAY_M)  # sent back, but never further than this
+
+
+def test_a_crowd_bounds_the_setpoint_by_every_face() -> None:
+    pos = np.array([0.0, 0.0, 10.0])
+    others = np.array([[3.2, 0.0, 10.0], [0.0, 3.2, 10.0], [-3.2, 0.0, 10.0], [0.0, -3.2, 10.0]])
+    for sp in (np.array([10.0, 10.0, 10.0]), np.array([-30.0, 4.0, 10.0]), np.array([0.3, -50, 10])):
+        out = separate_one(sp, pos, np.zeros(3), others, P)
+        assert np.abs(out[:2]).max() <= 1.0 + 1e-9  # inside the buffered cell, a 2 m square
+    assert separate_one(np.array([10.0, 10.0, 10.0]), pos, np.zeros(3), others, P)[:2] == pytest.approx(
+        [1.0, 1.0]
+    )
 
 
 def test_the_fleet_version_is_each_agent_s_own() -> None:
@@ -55,7 +75,7 @@ def test_the_fleet_version_is_each_agent_s_own() -> None:
     for i in range(12):
         d = np.hypot(*(pos[:, :2] - pos[i, :2]).T)
         near = (d <= P.sense_m) & (np.arange(12) != i)
-        assert np.allclose(out[i], separate_one(sp[i], pos[i], vel[i], pos[near], vel[near], P))
+        assert np.allclose(out[i], separate_one(sp[i], pos[i], vel[i], pos[near], P))
 
 
 def test_bad_parameters_are_refused() -> None:
@@ -74,7 +94,7 @@ def _dry_run(targets: Targets, separation: SeparationParams | None):
         targets,
         m.leader_gains,
         fleet.spawn_positions(),
-        duration_s=20.0,
+        duration_s=35.0,
         rate_hz=m.setpoint_rate_hz,
         epsilon=m.epsilon,
         sigma_m=m.regeneration_sigma_m,
@@ -100,7 +120,11 @@ def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> 
         targets = builtin_for(shape, fleet.mission, fleet.network, 500, 1)
     settle_s, min_sep_m = _dry_run(targets, fleet.mission.separation)
     assert min_sep_m >= 1.0, f"{shape}: {min_sep_m:.3f} m"
-    assert settle_s is not None and settle_s <= 15.0, f"{shape}: {settle_s}"
+    # Circles is the slow one: its zones hold few targets, so a follower's centroid jumps by
+    # metres until its in-neighbours are exactly in place, and the cells slow the crowded
+    # transit that gets them there (26 s against 10 s for the law as written).
+    limit_s = 30.0 if shape == "circles" else 15.0
+    assert settle_s is not None and settle_s <= limit_s, f"{shape}: {settle_s}"
 
 
 def test_the_law_as_written_comes_too_close_on_circles() -> None:
@@ -125,14 +149,14 @@ def _bridge_at(pos_m, vel_m_s, sim_time_s: float, wall_s: float):
 
 def test_the_bridge_carries_every_position_forward_to_the_moment_it_sends() -> None:
     """The reading is 0.3 s old and the other vehicle moves away at 0.5 m/s: where it was
-    (1.1 m) is inside the acting distance at rest (1.2 m), where it is now (1.25 m) is not."""
+    (1.1 m) is inside the distance to keep (1.2 m), where it is now (1.25 m) is not."""
     from fleet.codecs import Nearby
 
     bridge = _bridge_at([0, 0, 10], [0, 0, 0], sim_time_s=10.0, wall_s=100.0)
     sp = np.array([0.0, 0.0, 10.0])
     other = (np.array([[1.1, 0, 10]]), np.array([[0.5, 0, 0]]))
     bridge.nearby = Nearby(6, 10.0, *other)
-    assert bridge.separated(sp, now_wall=100.0)[0] < -0.05
+    assert bridge.separated(sp, now_wall=100.0)[0] == pytest.approx((1.1 - 1.2) / 2)
     bridge.nearby = Nearby(6, 9.8, *other)
     assert np.array_equal(bridge.separated(sp, now_wall=100.1), sp)  # 0.2 s + 0.1 s since
     assert bridge.separation_acts == 1
