@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -125,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         help="override a separation parameter, e.g. --set horizon_s=1.0",
     )
     parser.add_argument("--no-separation", action="store_true", help="the paper's law as written")
+    parser.add_argument("--json", type=Path, help="also write the rows as JSON")
     args = parser.parse_args(argv)
     fleet = load(args.fleet)
     if args.no_separation:
@@ -138,11 +141,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{'targets':10} {'latency':>8} {'closest':>8} {'at':>6} {'pair':>9} {'0.5 m at':>9} {'final':>7} {'wall':>6}"
     )
     worst = math.inf
+    rows = []
     for shape in args.shapes.split(","):
         for ms in (float(x) for x in args.latency_ms.split(",")):
             started = time.perf_counter()
             r = fly(fleet, shape, ms / 1000.0, args.duration_s, physics=args.physics)
             worst = min(worst, r["min_separation_m"])
+            rows.append({"targets": shape, "latency_ms": ms, **r, "pair": list(r["pair"])})
             c5 = r["converged_0p5_s"]
             print(
                 f"{shape:10} {ms:6.0f}ms {r['min_separation_m']:7.2f}m {r['at_s']:5.1f}s "
@@ -151,6 +156,14 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     print(f"closest of all: {worst:.2f} m")
+    if args.json:
+        sep = fleet.mission.separation
+        doc = {
+            "separation": None if sep is None else asdict(sep),
+            "duration_s": args.duration_s,
+            "rows": rows,
+        }
+        args.json.write_text(json.dumps(doc, indent=1))
     return 0
 
 

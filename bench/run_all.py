@@ -23,7 +23,7 @@ from bench import fleets
 from bench.bench_method import machine_info
 
 REPO = Path(__file__).resolve().parent.parent
-PARTS = ("method", "sitl", "live", "recorder", "large")
+PARTS = ("method", "separation", "sitl", "live", "recorder", "large")
 #: Follower layers of the live scaling table at real time (9, 21, 57 agents; at 165 the sitl
 #: falls to a few per cent of real time on 2 cores, see the large fleets).
 LIVE_LAYERS = (1, 2, 3)
@@ -60,6 +60,28 @@ def part_method(tmp: Path, quick: bool) -> dict:
     out = tmp / "method.json"
     run(["-m", "bench.bench_method", "--json", str(out), *(["--quick"] if quick else [])], 3600)
     return json.loads(out.read_text())
+
+
+def part_separation(tmp: Path, quick: bool) -> dict:
+    out: dict = {}
+    for key, extra, latencies in (("law", ["--no-separation"], "0"), ("cell", [], "0,100,200")):
+        path = tmp / f"separation-{key}.json"
+        run(
+            [
+                "-m",
+                "bench.bench_separation",
+                "--latency-ms",
+                latencies,
+                "--duration-s",
+                "30",
+                "--json",
+                str(path),
+                *extra,
+            ],
+            1800,
+        )
+        out[key] = json.loads(path.read_text())
+    return out
 
 
 def part_sitl(tmp: Path, quick: bool) -> dict:
@@ -186,6 +208,21 @@ def md_law_vs_lloyd(doc: dict) -> list[str]:
     return lines
 
 
+def md_separation(doc: dict) -> list[str]:
+    law = {r["targets"]: r for r in doc["law"]["rows"]}
+    lines = [
+        "| targets | latency | closest approach, with separation | 0.5 m of the plan at | law as written (0 ms): closest, 0.5 m at |",
+        "|---|---|---|---|---|",
+    ]
+    for r in doc["cell"]["rows"]:
+        w = law.get(r["targets"], {})
+        lines.append(
+            f"| {r['targets']} | {r['latency_ms']:.0f} ms | {r['min_separation_m']:.2f} m (agents {r['pair'][0]}, {r['pair'][1]}) | "
+            f"{_v(r['converged_0p5_s'])} s | {_v(w.get('min_separation_m'))} m, {_v(w.get('converged_0p5_s'))} s |"
+        )
+    return lines
+
+
 def md_sitl(doc: dict) -> list[str]:
     lines = [
         "| vehicles | flat out (× real time) | vehicles per core at real time | CPU per vehicle | LOCAL_POSITION_NED rate | missed |",
@@ -270,6 +307,11 @@ def render(results: dict, info: dict, command: str, durations: dict) -> str:
     sections = [
         ("method", "The method: planning, decisions, dry run (`bench.bench_method`)", md_method),
         ("method", "The decentralized law against a Lloyd step (same run)", md_law_vs_lloyd),
+        (
+            "separation",
+            "Separation through the sitl's vehicle model, by latency (`bench.bench_separation`, 57 agents, 30 s)",
+            md_separation,
+        ),
         ("sitl", "sitl: vehicles per core (`bench.bench_sitl`)", md_sitl),
         ("live", "The live fleet, real time (`bench.bench_live --layers ...`)", md_live),
         ("recorder", "The flight recorder (`bench.bench_recorder --layers ...`)", md_recorder),
