@@ -294,7 +294,15 @@ class Bridge:
         out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation)
         if not np.array_equal(out, setpoint):
             self.separation_acts += 1
+            self._keep_held(out)
         return out
+
+    def _keep_held(self, setpoint: np.ndarray) -> None:
+        """A hold point (the operator's, or a lost gcs's) that the separation moved stays
+        moved: the vehicle stops where it was cut instead of creeping on towards the first
+        hold point whenever it has slowed down."""
+        if self.status == "gcs-lost" or (self.status == "hold" and self.mission.phase == "hold"):
+            self.hold_setpoint = setpoint
 
     def on_sensor(self, query: ZoneQuery, answer: ZoneTargets) -> None:
         dim = self.mission.dim if self.mission else 2

@@ -17,8 +17,10 @@ towards a vehicle ``j`` at distance ``d`` by at most
 where ``s_j`` is its own speed towards ``j``: half of the gap beyond the distance to keep (``j``
 takes the other half), less what it covers before a correction reaches its autopilot
 (``horizon_s``: sensing age, control tick and link latency) and what it needs to brake at the
-autopilot's acceleration limit (ArduCopter's WPNAV_ACCEL, 2.5 m/s² by default). A negative
-limit sends the setpoint away (by at most :data:`MAX_AWAY_M`). The law's setpoint is projected
+autopilot's acceleration limit (ArduCopter's WPNAV_ACCEL, 2.5 m/s² by default). The limit is
+never below zero unless the pair is already too close (then each is sent back by half the
+shortfall): a setpoint where a vehicle is brakes it as hard as its autopilot can, and one
+further back would only fly it back afterwards. The law's setpoint is projected
 onto the cell these half-planes bound, which keeps its part along the cell's faces, so two
 agents slide past each other instead of stopping. Because every half-plane leaves the agent's
 own position inside it while the pair is farther apart than ``min_m + margin_m``, and a shaped
@@ -34,10 +36,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-#: The farthest a face sends a setpoint away from a vehicle, metres. Unbounded, a fast approach
-#: would send it tens of metres back, and in a crowd the pushes feed on themselves (a dense
-#: 489-agent fleet ran away in the dry run).
-MAX_AWAY_M = 4.0
 #: Projections onto the cell's faces per decision (the cell has a face per vehicle near).
 PROJECTION_ROUNDS = 20
 
@@ -96,12 +94,12 @@ def separate_one(
     # unit vectors from each other vehicle to this one (any direction for one exactly here)
     away = np.where(dist[:, None] > 1e-6, rel / np.maximum(dist, 1e-6)[:, None], [1.0, 0.0])
     towards = np.maximum(-(away @ np.asarray(vel_m_s, dtype=float)[:2]), 0.0)
-    limit = (
-        (dist - params.min_m - params.margin_m) / 2.0
-        - params.horizon_s * towards
-        - towards**2 / (2.0 * params.brake_m_s2)
-    )
-    limit = np.maximum(limit, -MAX_AWAY_M)
+    half_gap = (dist - params.min_m - params.margin_m) / 2.0
+    limit = half_gap - params.horizon_s * towards - towards**2 / (2.0 * params.brake_m_s2)
+    # closing too fast for the gap: a setpoint where the vehicle is already brakes it as hard
+    # as its autopilot can, one further back would only fly it back afterwards; only a pair
+    # already too close is pushed apart, by half its shortfall each
+    limit = np.maximum(limit, np.minimum(half_gap, 0.0))
     out[:2] = pos_m[:2] + _project(out[:2] - pos_m[:2], away, limit)
     return out
 

@@ -12,6 +12,7 @@ agent-bridge processes and the gcs, talking real MAVLink over UDP and Zenoh over
 from __future__ import annotations
 
 import json
+import re
 import socket
 import subprocess
 import sys
@@ -423,7 +424,7 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
     """A new mission with ``on_gcs_loss = "hold"`` sends the fleet into transit; the gcs is
     killed at once. The bridges see its liveliness token go, hold where they are (far from the
     new plan) and say so; a new gcs takes the fleet over and it covers the new plan."""
-    text = live.path.read_text()
+    text = re.sub(r"(?m)^on_gcs_loss = .*\n", "", live.path.read_text())  # a rerun finds it there
     held = live.tmp / "hold.toml"
     held.write_text(
         text.replace("[mission]\n", '[mission]\non_gcs_loss = "hold"\n', 1)
@@ -445,24 +446,28 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
     live.procs["gcs"].kill()  # SIGKILL in transit
     live.expected_dead = {"gcs"}
     live.path.write_text(held.read_text())
-    time.sleep(3.0)  # GCS_LOSS_S and the vehicles' braking
-    first = _fleet_states(live, 1.0)
-    assert len(first) == live.fleet.network.n_agents
-    assert all(st.status == "gcs-lost" for st in first.values()), {a: st.status for a, st in first.items()}
-    time.sleep(2.0)
-    second = _fleet_states(live, 1.0)
-    moved = {a: float(np.linalg.norm(np.subtract(second[a].pos_m, first[a].pos_m))) for a in first}
-    speed = {a: float(np.linalg.norm(second[a].vel_m_s)) for a in second}
-    worst = sorted(moved, key=moved.get)[-3:]
-    # holding, not covering: still to within what the braking and the separation leave
-    assert max(moved.values()) < 0.5, [(a, moved[a], speed[a]) for a in worst]
-    assert max(speed.values()) < 0.3, [(a, moved[a], speed[a]) for a in worst]
-    far = max(np.linalg.norm(np.subtract(second[a].pos_m, desired[a - 1])) for a in second)
-    assert far > 2.0, far  # the new plan was not reached without a gcs
-    live.start(
-        "gcs", ["-m", "gcs", "run", "--fleet", str(live.path), "--record", str(live.tmp / "gcs-3.mcap")]
-    )
-    live.expected_dead = set()
+    try:
+        time.sleep(3.0)  # GCS_LOSS_S and the vehicles' braking
+        first = _fleet_states(live, 1.0)
+        assert len(first) == live.fleet.network.n_agents
+        assert all(st.status == "gcs-lost" for st in first.values()), {
+            a: st.status for a, st in first.items()
+        }
+        time.sleep(2.0)
+        second = _fleet_states(live, 1.0)
+        moved = {a: float(np.linalg.norm(np.subtract(second[a].pos_m, first[a].pos_m))) for a in first}
+        speed = {a: float(np.linalg.norm(second[a].vel_m_s)) for a in second}
+        worst = sorted(moved, key=moved.get)[-3:]
+        # holding, not covering: still to within what the braking and the separation leave
+        assert max(moved.values()) < 0.5, [(a, moved[a], speed[a]) for a in worst]
+        assert max(speed.values()) < 0.3, [(a, moved[a], speed[a]) for a in worst]
+        far = max(np.linalg.norm(np.subtract(second[a].pos_m, desired[a - 1])) for a in second)
+        assert far > 2.0, far  # the new plan was not reached without a gcs
+    finally:  # pass or fail, the fleet the next tests share gets its gcs back
+        live.start(
+            "gcs", ["-m", "gcs", "run", "--fleet", str(live.path), "--record", str(live.tmp / "gcs-3.mcap")]
+        )
+        live.expected_dead = set()
 
     def covering(s: dict) -> bool:
         return all(

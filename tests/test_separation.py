@@ -8,7 +8,7 @@ from support import REPO
 
 from covernet import metrics
 from covernet.planning import plan
-from covernet.separation import MAX_AWAY_M, SeparationParams, separate_fleet, separate_one
+from covernet.separation import SeparationParams, separate_fleet, separate_one
 from covernet.simulate import simulate
 from covernet.targets import Targets
 from fleet.fleetfile import builtin_for, load
@@ -50,9 +50,14 @@ def test_approaching_fast_leaves_room_to_react_and_brake() -> None:
     away_from = separate_one(sp, pos, np.array([-4.0, 0, 0]), other, P)
     assert slow[0] == pytest.approx(0.9 - 0.2 * P.horizon_s - 0.04 / (2 * P.brake_m_s2))
     assert away_from[0] == pytest.approx(0.9)  # speed away from it costs nothing
-    assert fast[0] == pytest.approx(0.9 - 4.0 * P.horizon_s - 16 / (2 * P.brake_m_s2))  # back: brake
-    very_fast = separate_one(sp, pos, np.array([9.0, 0, 0]), other, P)
-    assert very_fast[0] == pytest.approx(-MAX_AWAY_M)  # sent back, but never further than this
+    assert fast[0] == pytest.approx(0.0)  # 3 m apart closing at 4 m/s: brake here, hard
+    assert separate_one(sp, pos, np.array([9.0, 0, 0]), other, P)[0] == pytest.approx(0.0)  # not back
+
+
+def test_a_pair_already_too_close_is_pushed_apart_by_half_the_shortfall_each() -> None:
+    pos, sp = np.array([0.0, 0.0, 10.0]), np.array([0.0, 0.0, 10.0])
+    out = separate_one(sp, pos, np.array([3.0, 0, 0]), np.array([[0.6, 0.0, 10.0]]), P)
+    assert out[0] == pytest.approx(-(1.2 - 0.6) / 2)
 
 
 def test_a_crowd_bounds_the_setpoint_by_every_face() -> None:
@@ -94,7 +99,7 @@ def _dry_run(targets: Targets, separation: SeparationParams | None):
         targets,
         m.leader_gains,
         fleet.spawn_positions(),
-        duration_s=35.0,
+        duration_s=40.0,
         rate_hz=m.setpoint_rate_hz,
         epsilon=m.epsilon,
         sigma_m=m.regeneration_sigma_m,
@@ -122,8 +127,9 @@ def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> 
     assert min_sep_m >= 1.0, f"{shape}: {min_sep_m:.3f} m"
     # Circles is the slow one: its zones hold few targets, so a follower's centroid jumps by
     # metres until its in-neighbours are exactly in place, and the cells slow the crowded
-    # transit that gets them there (26 s against 10 s for the law as written).
-    limit_s = 30.0 if shape == "circles" else 15.0
+    # transit that gets them there (22-32 s with the variants tried, against 10 s for the law
+    # as written; the transit is chaotic).
+    limit_s = 36.0 if shape == "circles" else 15.0
     assert settle_s is not None and settle_s <= limit_s, f"{shape}: {settle_s}"
 
 
@@ -180,9 +186,10 @@ def test_the_bridge_ignores_an_empty_or_too_old_reading_and_counts_the_old_one()
 
 
 def test_a_dense_fleet_does_not_run_away(tmp_path) -> None:
-    """489 agents in the default square (5 layers, 500 targets: many crowded zones). Unbounded,
-    the pushes fed on themselves and the fleet left for hundreds of kilometres within 8 s of
-    the dry run; bounded by MAX_AWAY_M, everyone stays near the square."""
+    """489 agents in the default square (5 layers, 500 targets: many crowded zones). With
+    pushes that grew with the closing speed, they fed on themselves and the fleet left for
+    hundreds of kilometres within 8 s of the dry run; a cell sends nobody back by more than
+    half the shortfall of a pair too close, and everyone stays near the square."""
     text = (REPO / "deploy" / "fleet.toml").read_text().replace("layers = 3 ", "layers = 5 ", 1)
     (tmp_path / "fleet.toml").write_text(text)
     fleet = load(tmp_path / "fleet.toml")
@@ -199,3 +206,18 @@ def test_a_dense_fleet_does_not_run_away(tmp_path) -> None:
     )
     assert np.isfinite(flight.positions).all()
     assert np.abs(flight.positions[..., :2]).max() < 80.0
+
+
+def test_a_held_setpoint_the_separation_moved_stays_moved() -> None:
+    """Holding for a lost gcs, a vehicle closing on another is cut back to where it is; once
+    it has slowed down it must not creep on towards its first hold point."""
+    from fleet.codecs import Nearby
+
+    bridge = _bridge_at([0, 0, 10], [3.0, 0, 0], sim_time_s=10.0, wall_s=100.0)
+    bridge.status, bridge.hold_setpoint = "gcs-lost", np.array([1.8, 0.0, 10.0])
+    bridge.nearby = Nearby(6, 10.0, np.array([[3.0, 0, 10]]), np.zeros((1, 3)))
+    cut = bridge.separated(bridge.hold_setpoint, now_wall=100.0)
+    assert cut[0] == pytest.approx(0.0)  # closing at 3 m/s with 3 m to go: brake here
+    assert np.array_equal(bridge.hold_setpoint, cut)
+    bridge.vel_m_s = np.zeros(3)  # stopped: the cell alone would allow 0.9 m again
+    assert bridge.separated(bridge.hold_setpoint, now_wall=100.0)[0] == pytest.approx(0.0)
