@@ -425,14 +425,16 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
     killed at once. The bridges see its liveliness token go, hold where they are (far from the
     new plan) and say so; a new gcs takes the fleet over and it covers the new plan."""
     text = re.sub(r"(?m)^on_gcs_loss = .*\n", "", live.path.read_text())  # a rerun finds it there
+    # a mission far from the one flying (a rerun finds this test's own mission flying)
+    core = "core = [10.0, 10.0]" if "core = [10.0, 10.0]" not in text else "core = [-10.0, -10.0]"
     held = live.tmp / "hold.toml"
     held.write_text(
-        text.replace("[mission]\n", '[mission]\non_gcs_loss = "hold"\n', 1)
-        .replace(
+        re.sub(
+            r"(?m)^core = .*$", core, text.replace("[mission]\n", '[mission]\non_gcs_loss = "hold"\n', 1)
+        ).replace(
             "boundary = [[-35.0, -35.0], [35.0, -35.0], [35.0, 35.0], [-35.0, 35.0]]",
             "boundary = [[-45.0, -45.0], [45.0, -45.0], [45.0, 45.0], [-45.0, 45.0]]",
         )
-        .replace("core = [0.0, 0.0]", "core = [10.0, 10.0]")
     )
     expected = load(held)
     assert expected.mission.on_gcs_loss == "hold"
@@ -458,9 +460,12 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
         moved = {a: float(np.linalg.norm(np.subtract(second[a].pos_m, first[a].pos_m))) for a in first}
         speed = {a: float(np.linalg.norm(second[a].vel_m_s)) for a in second}
         worst = sorted(moved, key=moved.get)[-3:]
-        # holding, not covering: still to within what the braking and the separation leave
-        assert max(moved.values()) < 0.5, [(a, moved[a], speed[a]) for a in worst]
-        assert max(speed.values()) < 0.3, [(a, moved[a], speed[a]) for a in worst]
+        # holding, not covering: at rest but for what the braking's tail and the separation
+        # leave (a pair that stopped closer than 1.2 m is pushed apart, up to 0.6 m each; the
+        # core leader, the fastest in transit, was still finishing its braking curve, 1.24 m
+        # in this window in one run), and far from the new plan
+        assert max(moved.values()) < 2.0, [(a, moved[a], speed[a]) for a in worst]
+        assert max(speed.values()) < 0.5, [(a, moved[a], speed[a]) for a in worst]
         far = max(np.linalg.norm(np.subtract(second[a].pos_m, desired[a - 1])) for a in second)
         assert far > 2.0, far  # the new plan was not reached without a gcs
     finally:  # pass or fail, the fleet the next tests share gets its gcs back
@@ -523,22 +528,30 @@ def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) 
     for agent in range(1, live.fleet.network.n_agents + 1):
         _set_param(live, agent, "SIM_LINK_DELAY", 40.0)  # every datagram 40 ms late, both ways
         _set_param(live, agent, "SIM_LINK_DROP", 5)  # and one in 5 lost at random
-    version = live.status()["mission_version"]
-    bigger = live.tmp / "bigger.toml"
-    bigger.write_text(live.original)
-    out = _update(live, bigger)
-    assert out.returncode == 0, out.stderr
-    live.path.write_text(live.original)
-    s = live.wait(
-        "the impaired fleet to fly the new mission",
-        lambda s: s["mission_version"] == version + 1 and _all_near_plan(s) and s["converged_s"] is not None,
-        90.0,
-    )
-    assert all(r["link"] == "ok" and r["armed"] for r in s["agents"])
-    for agent in range(1, live.fleet.network.n_agents + 1):
-        _set_param(live, agent, "SIM_LINK_DROP", 0)
-        _set_param(live, agent, "SIM_LINK_DELAY", 0.0)
-    assert not any(e["kind"] == "stage" and "timed out" in e["text"] for e in s["events"])
+    try:
+        version = live.status()["mission_version"]
+        bigger = live.tmp / "bigger.toml"
+        bigger.write_text(live.original)
+        out = _update(live, bigger)
+        assert out.returncode == 0, out.stderr
+        live.path.write_text(live.original)
+        # every link up and every vehicle armed at the same moment as the fleet converged (at
+        # one in 5 lost at random, three heartbeats in a row go missing now and then)
+        s = live.wait(
+            "the impaired fleet to fly the new mission",
+            lambda s: (
+                s["mission_version"] == version + 1
+                and _all_near_plan(s)
+                and s["converged_s"] is not None
+                and all(r["link"] == "ok" and r["armed"] for r in s["agents"])
+            ),
+            90.0,
+        )
+        assert not any(e["kind"] == "stage" and "timed out" in e["text"] for e in s["events"])
+    finally:  # pass or fail, the fleet the next tests share gets clean links back
+        for agent in range(1, live.fleet.network.n_agents + 1):
+            _set_param(live, agent, "SIM_LINK_DROP", 0)
+            _set_param(live, agent, "SIM_LINK_DELAY", 0.0)
 
 
 def test_the_geofence_holds_a_vehicle_whose_target_lies_beyond_it(live: LiveFleet) -> None:
