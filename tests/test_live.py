@@ -95,7 +95,7 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
         err = np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"]))
         assert err < 0.5, (agent["id"], err)
     # the fleet file's [mission.separation] (1.0 m), judged on the sitl's ground truth of every
-    # physics step of the whole flight (1.65-1.66 m in the flights measured for README.md)
+    # physics step of the whole flight (1.64-1.66 m in the flights measured for README.md)
     keep_m = load(fleet_path).mission.separation.min_m
     assert flight["min_separation_m"] >= keep_m, flight["min_separation"]
     assert flight["min_separation"]["source"].startswith("sitl")
