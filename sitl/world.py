@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import zenoh
 from scipy.spatial import cKDTree
 
 from covernet import geometry
@@ -193,12 +194,23 @@ class ProximityService:
         # one empty reading when the last vehicle leaves, so that a bridge can tell "nobody
         # near" from a reading that is late
         for i in self._near_last - near.keys():
-            self._put(self.agent_ids[i], Nearby(self.agent_ids[i], sim_time_s, none, none))
+            self._put(self.agent_ids[i], Nearby(self.agent_ids[i], sim_time_s, none, none), must_arrive=True)
         self._near_last = set(near)
         self.reports += len(near)
         return len(near)
 
-    def _put(self, agent: int, reading: Nearby) -> None:
+    def _put(self, agent: int, reading: Nearby, must_arrive: bool = False) -> None:
+        if must_arrive:
+            # a reading is replaced 50 ms later, so dropping one under congestion is fine; the
+            # empty one is sent once, and a CPU-starved sender dropped it (the bridge then
+            # waited NEARBY_HOLD_S before it flew free)
+            self.session.put(
+                keys.world_nearby(self.fleet_name, agent),
+                reading.encode(),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                express=True,
+            )
+            return
         pub = self._publishers.get(agent)
         if pub is None:
             pub = self._publishers[agent] = self.session.declare_publisher(
