@@ -291,18 +291,14 @@ class Bridge:
         own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)
         pos_m = self.pos_m + self.vel_m_s * own_age_s
         others = reading.pos_m + reading.vel_m_s * max(age_s, 0.0)
-        out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation)
+        out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation, self._holding())
         if not np.array_equal(out, setpoint):
             self.separation_acts += 1
-            self._keep_held(out)
         return out
 
-    def _keep_held(self, setpoint: np.ndarray) -> None:
-        """A hold point (the operator's, or a lost gcs's) that the separation moved stays
-        moved: the vehicle stops where it was cut instead of creeping on towards the first
-        hold point whenever it has slowed down."""
-        if self.status == "gcs-lost" or (self.status == "hold" and self.mission.phase == "hold"):
-            self.hold_setpoint = setpoint
+    def _holding(self) -> bool:
+        """Flying to a fixed hold point: the operator's, or a lost gcs's."""
+        return self.status == "gcs-lost" or (self.status == "hold" and self.mission.phase == "hold")
 
     def on_sensor(self, query: ZoneQuery, answer: ZoneTargets) -> None:
         dim = self.mission.dim if self.mission else 2

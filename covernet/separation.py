@@ -70,6 +70,7 @@ def separate_one(
     vel_m_s: np.ndarray,
     others_pos_m: np.ndarray,
     params: SeparationParams,
+    holding: bool = False,
 ) -> np.ndarray:
     """One agent's corrected setpoint.
 
@@ -78,6 +79,10 @@ def separate_one(
         pos_m, vel_m_s: ``(3,)`` the agent's position and velocity.
         others_pos_m: ``(M, 3)`` the vehicles its sensor reports (any within ``sense_m``;
             farther ones are ignored).
+
+        holding: the setpoint is a fixed hold point the vehicle is braking to: only a pair
+            already too close acts (pushed apart), since cutting a hold point made a vehicle
+            in a crowd drift metres while the fleet held.
 
     Returns:
         ``(3,)`` the setpoint to send (the law's when nobody is near); altitude unchanged.
@@ -100,6 +105,8 @@ def separate_one(
     # as its autopilot can, one further back would only fly it back afterwards; only a pair
     # already too close is pushed apart, by half its shortfall each
     limit = np.maximum(limit, np.minimum(half_gap, 0.0))
+    if holding:
+        limit = np.where(half_gap < 0.0, half_gap, np.inf)
     out[:2] = pos_m[:2] + _project(out[:2] - pos_m[:2], away, limit)
     return out
 

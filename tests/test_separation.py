@@ -208,16 +208,14 @@ def test_a_dense_fleet_does_not_run_away(tmp_path) -> None:
     assert np.abs(flight.positions[..., :2]).max() < 80.0
 
 
-def test_a_held_setpoint_the_separation_moved_stays_moved() -> None:
-    """Holding for a lost gcs, a vehicle closing on another is cut back to where it is; once
-    it has slowed down it must not creep on towards its first hold point."""
+def test_a_hold_point_is_only_pushed_away_from_a_vehicle_too_close() -> None:
+    """Holding for a lost gcs, a vehicle brakes to a fixed point; the cell does not cut it
+    (cut again and again it let a core leader drift metres), a pair too close is pushed apart."""
     from fleet.codecs import Nearby
 
     bridge = _bridge_at([0, 0, 10], [3.0, 0, 0], sim_time_s=10.0, wall_s=100.0)
     bridge.status, bridge.hold_setpoint = "gcs-lost", np.array([1.8, 0.0, 10.0])
     bridge.nearby = Nearby(6, 10.0, np.array([[3.0, 0, 10]]), np.zeros((1, 3)))
-    cut = bridge.separated(bridge.hold_setpoint, now_wall=100.0)
-    assert cut[0] == pytest.approx(0.0)  # closing at 3 m/s with 3 m to go: brake here
-    assert np.array_equal(bridge.hold_setpoint, cut)
-    bridge.vel_m_s = np.zeros(3)  # stopped: the cell alone would allow 0.9 m again
-    assert bridge.separated(bridge.hold_setpoint, now_wall=100.0)[0] == pytest.approx(0.0)
+    assert np.array_equal(bridge.separated(bridge.hold_setpoint, now_wall=100.0), bridge.hold_setpoint)
+    bridge.nearby = Nearby(6, 10.0, np.array([[0.8, 0, 10]]), np.zeros((1, 3)))
+    assert bridge.separated(bridge.hold_setpoint, now_wall=100.0)[0] == pytest.approx(-0.2)
