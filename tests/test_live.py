@@ -424,6 +424,8 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
     """A new mission with ``on_gcs_loss = "hold"`` sends the fleet into transit; the gcs is
     killed at once. The bridges see its liveliness token go, hold where they are (far from the
     new plan) and say so; a new gcs takes the fleet over and it covers the new plan."""
+    # run alone (-k), it would find the fleet still coming up
+    live.wait("the fleet to fly", lambda s: s["stage"] == "flying" and s["phase"] == "coverage", 120.0)
     text = re.sub(r"(?m)^on_gcs_loss = .*\n", "", live.path.read_text())  # a rerun finds it there
     # a mission far from the one flying (a rerun finds this test's own mission flying)
     core = "core = [10.0, 10.0]" if "core = [10.0, 10.0]" not in text else "core = [-10.0, -10.0]"
