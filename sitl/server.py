@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 CLIENT_EXPIRY_S = 60.0
 #: At most this many clients per vehicle (a flood of spoofed sources cannot multiply traffic).
 MAX_CLIENTS = 8
+#: With every place taken, a new client takes the place of the one heard from least recently if
+#: that one has been silent this long (seconds: several of a ground station's 1 Hz heartbeats);
+#: otherwise the newcomer is refused. Short-lived tools come and go; live ones are never pushed out.
+CLIENT_REPLACE_S = 5.0
 #: Datagrams read from one socket per poll, so one flooded vehicle cannot starve the rest.
 READ_BURST = 64
 #: STATUSTEXT about refused setpoints at most this often per vehicle, seconds.
@@ -220,14 +224,29 @@ class VehicleServer:
         if not msgs:
             return
         clients = self.clients[v]
-        if addr in clients or len(clients) < MAX_CLIENTS:
-            new = addr not in clients
-            clients[addr] = time.monotonic()
-            self._has_clients[v] = True
-            if new:
-                log.info(
-                    "vehicle %d: new client %s:%s", self.sim.fleet.vehicles[v].agent_id, addr[0], addr[1]
-                )
+        now = time.monotonic()
+        agent_id = self.sim.fleet.vehicles[v].agent_id
+        if addr not in clients:
+            if len(clients) >= MAX_CLIENTS:
+                quiet = min(clients, key=clients.__getitem__)
+                if now - clients[quiet] < CLIENT_REPLACE_S:
+                    # neither obeyed nor answered: an unanswered command would be worse
+                    self.counters[v].refuse("too many clients")
+                    if self.counters[v].refusals["too many clients"] == 1:
+                        log.warning(
+                            "vehicle %d: client %s:%s refused: %d clients heard within %.0f s",
+                            agent_id,
+                            addr[0],
+                            addr[1],
+                            MAX_CLIENTS,
+                            CLIENT_REPLACE_S,
+                        )
+                    return
+                del clients[quiet]
+                log.info("vehicle %d: client %s:%s replaced (silent)", agent_id, quiet[0], quiet[1])
+            log.info("vehicle %d: new client %s:%s", agent_id, addr[0], addr[1])
+        clients[addr] = now
+        self._has_clients[v] = True
         for msg in msgs:
             self.counters[v].messages += 1
             try:

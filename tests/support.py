@@ -192,8 +192,15 @@ class MavClient:
         return self.wait(kind, timeout_s=timeout_s)
 
     def drain(self) -> None:
-        """Forget everything received so far."""
-        self.pump(0.0)
+        """Forget everything received so far (the socket's backlog too)."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                self.sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            pass
+        finally:
+            self.sock.settimeout(0.05)
         self.inbox.clear()
 
     def connect(self, timeout_s: float = 10.0):
@@ -248,6 +255,27 @@ class MavClient:
             M.MAVLink_param_set_message(self.target_system, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
         )
         return self.wait("PARAM_VALUE", lambda m: _name(m.param_id) == name, timeout_s)
+
+    def set_param_confirmed(self, name: str, value: float, timeout_s: float = 30.0):
+        """PARAM_SET until a PARAM_VALUE shows ``value`` (or None after ``timeout_s``): on an
+        impaired link a request or its reply may be lost, and a reply that comes after the
+        next request has gone still counts (a starved sitl answered that late)."""
+        deadline = time.monotonic() + timeout_s
+        self.drain()
+        while time.monotonic() < deadline:
+            self.send(
+                M.MAVLink_param_set_message(
+                    self.target_system, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32
+                )
+            )
+            reply = self.wait(
+                "PARAM_VALUE",
+                lambda m: _name(m.param_id) == name and m.param_value == pytest.approx(value),
+                timeout_s=0.5,
+            )
+            if reply is not None:
+                return reply
+        return None
 
 
 def _name(raw) -> str:

@@ -492,11 +492,8 @@ def _set_param(live: LiveFleet, agent: int, name: str, value: float) -> None:
     c = MavClient(live.fleet.vehicle(agent).port, system_id=254)  # a second ground station
     try:
         c.connect()
-        for _ in range(20):  # on an impaired link a request or its reply may be lost: ask again
-            reply = c.set_param(name, value, timeout_s=0.5) or c.param(name, timeout_s=0.5)
-            if reply is not None and reply.param_value == pytest.approx(value):
-                break
-        assert reply is not None and reply.param_value == pytest.approx(value), name
+        reply = c.set_param_confirmed(name, value, timeout_s=30.0)
+        assert reply is not None, f"{name} = {value} on agent {agent}: no PARAM_VALUE in 30 s"
     finally:
         c.close()
 

@@ -313,6 +313,29 @@ def test_garbage_is_dropped_and_counted(sitl) -> None:
     c.close()
 
 
+def test_a_client_past_the_limit_waits_for_a_silent_place(sitl) -> None:
+    """With every place taken by clients heard within CLIENT_REPLACE_S, a newcomer gets nothing
+    (neither obeyed nor answered); once one of them falls silent, the newcomer takes its place
+    (short-lived tools come and go without exhausting the vehicle)."""
+    from sitl.server import CLIENT_REPLACE_S, MAX_CLIENTS
+
+    time.sleep(CLIENT_REPLACE_S)  # earlier tests' clients of this vehicle fall silent
+    held = [client(sitl, 8) for _ in range(MAX_CLIENTS)]
+    late = MavClient(sitl[1] + 10 * 7)
+    try:
+        for c in held:
+            c.heartbeat()
+        with pytest.raises(TimeoutError):
+            late.connect(timeout_s=1.5)
+        time.sleep(CLIENT_REPLACE_S + 0.5)  # the held clients fall silent
+        assert late.connect(timeout_s=3.0).get_srcSystem() == 8
+        assert late.param("SYSID_THISMAV").param_value == 8
+    finally:
+        late.close()
+        for c in held:
+            c.close()
+
+
 def test_sitl_cli_rejects_bad_input(tmp_path: Path) -> None:
     import subprocess
     import sys
