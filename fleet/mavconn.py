@@ -78,6 +78,8 @@ class MavConnection:
         self.endpoint = parse_url(url)
         self.link = MavLink(system_id, component_id, signing_key)
         self._peer: tuple | None = None
+        #: udpout: datagrams from another address than the vehicle's, dropped
+        self.foreign_datagrams = 0
         self._serial = None
         self._tcp_buffer = b""
         ep = self.endpoint
@@ -106,7 +108,10 @@ class MavConnection:
                 if ep.host in ("127.0.0.1", "localhost", "::1")
                 else ("", 0)
             )
-            self._peer = (ep.host, ep.port)
+            try:
+                self._peer = socket.getaddrinfo(ep.host, ep.port, family, socket.SOCK_DGRAM)[0][4]
+            except OSError as exc:
+                raise MavlinkUrlError(f"{url!r}: cannot resolve {ep.host!r}: {exc}") from exc
         self.sock.setblocking(False)
 
     def fileno(self) -> int:
@@ -150,6 +155,12 @@ class MavConnection:
                 break  # ICMP port unreachable while the vehicle is not up yet
             if self.endpoint.kind == "udpin":
                 self._peer = addr
+            elif addr[:2] != self._peer[:2]:
+                # only the vehicle's own address: another vehicle that still lists an earlier
+                # client on this (reused) local port sends it telemetry, and with more than
+                # 255 vehicles system ids repeat, so the id alone cannot tell them apart
+                self.foreign_datagrams += 1
+                continue
             out.extend(self.link.feed(data, wanted=self.wanted))
         return out
 

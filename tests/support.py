@@ -160,8 +160,13 @@ class MavClient:
         out = []
         while time.monotonic() < end:
             try:
-                data, _ = self.sock.recvfrom(65535)
+                data, source = self.sock.recvfrom(65535)
             except TimeoutError:
+                continue
+            # only the vehicle's own port: a vehicle that still lists an earlier client on this
+            # (reused) local port keeps sending it telemetry, and its heartbeat would be taken
+            # for this vehicle's
+            if source[:2] != self.addr:
                 continue
             out.extend(self.link.feed(data))
         self.inbox.extend(out)
