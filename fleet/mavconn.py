@@ -78,8 +78,6 @@ class MavConnection:
         self.endpoint = parse_url(url)
         self.link = MavLink(system_id, component_id, signing_key)
         self._peer: tuple | None = None
-        #: udpout: datagrams from another address than the vehicle's, dropped
-        self.foreign_datagrams = 0
         self._serial = None
         self._tcp_buffer = b""
         ep = self.endpoint
@@ -159,7 +157,7 @@ class MavConnection:
                 # only the vehicle's own address: another vehicle that still lists an earlier
                 # client on this (reused) local port sends it telemetry, and with more than
                 # 255 vehicles system ids repeat, so the id alone cannot tell them apart
-                self.foreign_datagrams += 1
+                self.link.stats.foreign += 1
                 continue
             out.extend(self.link.feed(data, wanted=self.wanted))
         return out

@@ -34,11 +34,13 @@ class LinkStats:
     unknown_id: int = 0
     truncated: int = 0
     skipped: int = 0
+    #: datagrams from another address than the vehicle's (a udpout link), not parsed
+    foreign: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
     @property
     def rejected(self) -> int:
-        return self.bad_data + self.bad_signature + self.unknown_id + self.truncated
+        return self.bad_data + self.bad_signature + self.unknown_id + self.truncated + self.foreign
 
 
 class MavLink:

@@ -271,7 +271,9 @@ def test_a_flying_fleet_shrugs_off_hostile_payloads_and_mavlink_garbage(tmp_path
             )
             answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
             assert answers and not answers[0]["ok"] and answers[0]["error"], (verb, answers)
-        # MAVLink: garbage to every client of vehicle 7 (its bridge and the gcs)
+        # MAVLink: garbage to every client of vehicle 7 (its bridge and the gcs); from another
+        # address than the vehicle's it is dropped unparsed and counted (the parser's own
+        # robustness is tests/test_mavlink.py's and the vehicle fuzz's)
         ports = sorted(
             {int(p) for p in re.findall(r"vehicle 7: new client 127\.0\.0\.1:(\d+)", procs[1].log())}
         )
@@ -285,7 +287,7 @@ def test_a_flying_fleet_shrugs_off_hostile_payloads_and_mavlink_garbage(tmp_path
         assert gcs_rejected > 0 and bridge_rejected > 0 and link_rejected > 0
         print(
             f"\nfleet fuzz: {sum(counts.values())} hostile Zenoh payloads and {sent} MAVLink datagrams sent; "
-            f"gcs rejected {gcs_rejected} payloads and {link_rejected} datagrams on vehicle 7's link, "
+            f"gcs rejected {gcs_rejected} payloads and {link_rejected} foreign datagrams on vehicle 7's link, "
             f"the bridges' process {bridge_rejected} inputs; crashes 0"
         )
     finally:

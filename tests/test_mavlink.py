@@ -60,7 +60,7 @@ def test_a_udpout_link_takes_only_its_vehicles_datagrams() -> None:
             got = conn.receive()
             time.sleep(0.01)
         assert [m.get_srcSystem() for m in got] == [1]
-        assert conn.foreign_datagrams == 1
+        assert conn.link.stats.foreign == 1 and conn.link.stats.rejected == 1
     finally:
         conn.close()
         vehicle.close()
