@@ -19,7 +19,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import fleets
 from bench.bench_method import machine_info
 
 REPO = Path(__file__).resolve().parent.parent
@@ -27,8 +26,11 @@ PARTS = ("method", "separation", "sitl", "live", "recorder", "large")
 #: Follower layers of the live scaling table at real time (9, 21, 57 agents; at 165 the sitl
 #: falls to a few per cent of real time on 2 cores, see the large fleets).
 LIVE_LAYERS = (1, 2, 3)
-#: The large live fleets: (layers, speed factor): 165, 489 and 1,461 agents, slower than real time.
-LARGE = ((4, 0.25), (5, 0.1), (6, 0.03))
+#: The large live fleets, slower than real time: (layers, speed factor, fleet file in deploy/);
+#: 489 and 1,461 agents over 400 m and 600 m squares (the default 100 m square is too small).
+LARGE = ((5, 0.1, "large-5-layers.toml"), (6, 0.03, "large-6-layers.toml"))
+#: Simulated seconds of coverage before a large run gives up converging.
+LARGE_MAX_COVERAGE_S = 60
 
 
 def say(text: str) -> None:
@@ -121,11 +123,11 @@ def part_recorder(tmp: Path, quick: bool) -> dict:
 
 def part_large(tmp: Path, quick: bool) -> dict:
     out: dict = {}
-    for layers, speed in LARGE[:1] if quick else LARGE:
-        fleet = fleets.fleet_with_layers(REPO / "deploy" / "fleet.toml", layers, tmp / f"fleet-{layers}.toml")
+    for layers, speed, name in LARGE[:1] if quick else LARGE:
+        fleet = REPO / "deploy" / name
         doc_path = tmp / f"large-{layers}.json"
         cmd = ["-m", "gcs", "up", "--fleet", str(fleet), "--speedup", str(speed), "--until", "converged"]
-        cmd += ["--max-coverage-s", "40", "--json", str(doc_path)]
+        cmd += ["--max-coverage-s", str(LARGE_MAX_COVERAGE_S), "--json", str(doc_path)]
         say(" ".join(cmd))
         started = time.monotonic()
         proc = subprocess.run(
