@@ -22,6 +22,7 @@ from covernet.separation import separate_one
 from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.mavconn import MavConnection
+from fleet.simpace import SimPace
 
 M = mavlink2
 log = logging.getLogger(__name__)
@@ -88,14 +89,15 @@ class SensorCache:
 @dataclass
 class BridgeStats:
     """What the bridge did: setpoints sent of those due (ticks in coverage or hold with a live
-    link), decisions, sensor queries, stale-neighbour holds, and the neighbour-state ->
+    link; ``ticks_due`` counts those a starved process never ran), decisions, sensor queries, stale-neighbour holds, and the neighbour-state ->
     setpoint latencies (ms, wall clock, the newest neighbour state used)."""
 
     setpoints: int = 0
     due: int = 0
     first_due_wall: float | None = None
     last_due_wall: float | None = None
-    rate_wall_hz: float = 0.0
+    #: ticks due from the first due to the last, at the tick rate of each moment
+    ticks_due: float = 0.0
     decisions: int = 0
     queries: int = 0
     rejected_samples: int = 0
@@ -153,6 +155,8 @@ class Bridge:
         self.vel_m_s = np.zeros(3)
         self.sim_time_s = 0.0
         self.position_wall = -math.inf
+        #: the simulation's pace as this vehicle's clock shows it (1 on a real vehicle)
+        self.pace = SimPace(1.0)
         self.last_heartbeat_sent = -math.inf
         self.last_interval_request = -math.inf
         self.setpoint: np.ndarray | None = None
@@ -185,6 +189,7 @@ class Bridge:
         entering_hold = mission.phase == "hold" and (self.mission is None or self.mission.phase != "hold")
         self.mission = mission
         self.spec = spec
+        self.pace.asked = mission.time_scale
         if spec.system_id:
             self.vehicle_sysid = spec.system_id
         self._last_inputs = None
@@ -226,6 +231,7 @@ class Bridge:
                     self.pos_m, self.vel_m_s = np.array(pos), np.array(vel)
                     self.sim_time_s = msg.time_boot_ms / 1000.0
                     self.position_wall = now_wall
+                    self.pace.observe(self.sim_time_s, now_wall)
         if now_wall - self.last_heartbeat_sent >= 1.0:
             self.link.send(
                 M.MAVLink_heartbeat_message(
@@ -257,7 +263,7 @@ class Bridge:
         )
 
     def link_ok(self, now_wall: float) -> bool:
-        scale = min(self.mission.time_scale, 1.0) if self.mission is not None else 1.0
+        scale = min(self.pace.rate(), 1.0)
         return self.pos_m is not None and now_wall - self.position_wall <= LINK_TIMEOUT_S / scale
 
     # ----------------------------------------------------------------------------- Zenoh in
@@ -283,7 +289,7 @@ class Bridge:
             return setpoint
         if len(reading.pos_m) == 0:
             return setpoint
-        now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * mission.time_scale
+        now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * self.pace.rate()
         age_s = now_sim_s - reading.sim_time_s
         if age_s > NEARBY_HOLD_S:
             self.nearby_stale += 1
@@ -380,12 +386,12 @@ class Bridge:
         return (
             mission.on_gcs_loss == "hold"
             and self.gcs_lost_wall is not None
-            and (now_wall - self.gcs_lost_wall) * mission.time_scale >= GCS_LOSS_S
+            and (now_wall - self.gcs_lost_wall) * self.pace.rate() >= GCS_LOSS_S
         )
 
     def _follow(self, now_wall: float) -> tuple[np.ndarray | None, ZoneQuery | None]:
         mission = self.mission
-        stale_wall = mission.stale_after_s / mission.time_scale
+        stale_wall = mission.stale_after_s / self.pace.rate()
         missing = [
             j
             for j in self.in_neighbours

@@ -35,9 +35,9 @@ def bridge_summary(b: Bridge) -> dict:
     """One bridge's counts and latency percentiles, for --stats-json and the exit log."""
     st = b.stats
     lat = np.asarray(st.latency_ms)
-    # due: every tick of the time in coverage at the wall-clock rate (a starved tick is a miss)
+    # due: every tick of the time in coverage at the tick's rate (a starved tick is a miss)
     span = (st.last_due_wall - st.first_due_wall) if st.first_due_wall is not None else 0.0
-    due = round(span * st.rate_wall_hz) + 1 if st.first_due_wall is not None else 0
+    due = round(st.ticks_due) + 1 if st.first_due_wall is not None else 0
     return {
         "id": b.agent_id,
         "setpoints": st.setpoints,

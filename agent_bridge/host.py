@@ -1,8 +1,9 @@
 """Hosts one or more bridges in one process: the Zenoh session, the mission, the neighbours'
 states, the sensor, and the tick that all bridges of the fleet keep in phase.
 
-Every tick (``1 / (setpoint_rate_hz * time_scale)`` wall seconds, aligned to the wall clock so
-that bridges on every host tick together) each bridge publishes its state; a few milliseconds
+Every tick (``1 / (setpoint_rate_hz * pace)`` wall seconds, aligned to the wall clock so that
+bridges on every host tick together; the pace is the mission's ``time_scale``, or the slower
+pace the vehicles' clocks show, rounded to a :func:`fleet.simpace.pace_level`) each bridge publishes its state; a few milliseconds
 later, once its in-neighbours' states of this tick have arrived (or at the tick's deadline), it
 decides and sends its setpoint, so a setpoint is built from states a few milliseconds old.
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import statistics
 import threading
 import time
 
@@ -23,6 +25,7 @@ import zenoh
 from agent_bridge.bridge import Bridge
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Mission, Nearby, ZoneQuery, ZoneTargets
+from fleet.simpace import level_scale, pace_level
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +77,9 @@ class BridgeHost:
         self._last_mission_ask = -math.inf
         self._tick_count = 0
         self._layer: dict[int, int] = {}
+        #: the tick's pace level (0: the mission's time_scale), see fleet.simpace
+        self.pace_level = 0
+        self._scale = 1.0
         #: (tick wall time, ms late) of every tick this process woke for half a period late
         self.late_ticks: list[tuple[float, float]] = []
 
@@ -241,11 +247,30 @@ class BridgeHost:
         """Tick until stopped."""
         while not self.stop_event.is_set():
             mission = self.mission
-            rate = mission.setpoint_rate_hz * mission.time_scale if mission else 20.0
+            rate = mission.setpoint_rate_hz * self._pace(mission) if mission else 20.0
             period = 1.0 / rate
             tick = math.floor(time.time() / period + 1.0) * period
             if self._sleep_until(tick) or self._tick(tick, period):
                 break
+
+    def _pace(self, mission: Mission) -> float:
+        """The tick's speed factor: the mission's, or the level of the slower pace the hosted
+        vehicles' clocks show (their median), so that the fleet decides at its rate per
+        simulated second whatever pace the simulator keeps."""
+        measured = [m for b in self.bridges.values() if (m := b.pace.measured()) is not None]
+        level = pace_level(
+            mission.time_scale, statistics.median(measured) if measured else None, self.pace_level
+        )
+        if level != self.pace_level:
+            log.info(
+                "the vehicles' clocks run at %.3gx real time: ticking at %.3gx (the mission asks %.3gx)",
+                statistics.median(measured),
+                level_scale(mission.time_scale, level),
+                mission.time_scale,
+            )
+            self.pace_level = level
+        self._scale = level_scale(mission.time_scale, level)
+        return self._scale
 
     def _tick(self, tick: float, period: float) -> bool:
         """One tick: every bridge publishes its state at its layer's offset; leaders then decide,
@@ -301,9 +326,10 @@ class BridgeHost:
         if b.mission is not None and b.mission.phase in ("coverage", "hold") and b.link_ok(now):
             st = b.stats
             st.due += 1
+            if st.last_due_wall is not None:  # the ticks due since the last, at this tick's rate
+                st.ticks_due += (now - st.last_due_wall) * b.mission.setpoint_rate_hz * self._scale
             st.first_due_wall = now if st.first_due_wall is None else st.first_due_wall
             st.last_due_wall = now
-            st.rate_wall_hz = b.mission.setpoint_rate_hz * b.mission.time_scale
         if setpoint is not None:
             b.send_setpoint(setpoint, now)
             pub = self._publishers.get(("coverage", b.agent_id))

@@ -29,8 +29,10 @@ LIVE_LAYERS = (1, 2, 3)
 #: The large live fleets, slower than real time: (layers, speed factor, fleet file in deploy/);
 #: 489 and 1,461 agents over 400 m and 600 m squares (the default 100 m square is too small).
 LARGE = ((5, 0.1, "large-5-layers.toml"), (6, 0.03, "large-6-layers.toml"))
-#: Simulated seconds of coverage before a large run gives up converging.
+#: Simulated seconds of coverage before a large run gives up converging, and wall seconds
+#: before bench/run stops one.
 LARGE_MAX_COVERAGE_S = 60
+LARGE_TIMEOUT_S = 5400
 
 
 def say(text: str) -> None:
@@ -131,7 +133,7 @@ def part_large(tmp: Path, quick: bool) -> dict:
         say(" ".join(cmd))
         started = time.monotonic()
         proc = subprocess.run(
-            [sys.executable, *cmd], cwd=REPO, stdout=sys.stderr, stderr=sys.stderr, timeout=3600
+            [sys.executable, *cmd], cwd=REPO, stdout=sys.stderr, stderr=sys.stderr, timeout=LARGE_TIMEOUT_S
         )
         entry = {
             "layers": layers,
@@ -278,21 +280,41 @@ def md_recorder(doc: dict) -> list[str]:
 
 def md_large(doc: dict) -> list[str]:
     lines = [
-        "| agents | speed factor | outcome | to 0.5 m of the plan (simulated s) | setpoints per vehicle (median, wall Hz) | ticks missed | sitl real-time factor | processes | wall time |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| agents | speed factor asked / sitl ran at | outcome | to 0.5 m / 0.1 m of the plan (simulated s from coverage start) | worst final error | closest approach (sitl truth) | setpoints per vehicle (median, wall Hz) | ticks missed | state → setpoint p50 / p99 (wall) | processes, cores while covering | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(doc.values(), key=lambda r: r["layers"]):
         if "agents" not in r:
             lines.append(
-                f"| {r['layers']} layers | {r['speedup']} | exit {r['exit_code']}, no summary | | | | | | {r['wall_s']:.0f} s |"
+                f"| {r['layers']} layers | {r['speedup']} | exit {r['exit_code']}, no summary | | | | | | | | {r['wall_s']:.0f} s |"
             )
             continue
         b, f, s = r["bridges"], r["flight"], r.get("sitl") or {}
-        procs = sum(e.get("processes", 0) for e in r["resources"].get("by_kind", {}).values())
-        lines.append(
-            f"| {r['agents']:,} | {r['speedup']} | {r['outcome']} | {_v(f.get('converged_0p5_s'))} | "
-            f"{_v(b.get('setpoint_rate_hz_median'))} | {_v(b.get('missed_pct'))} % | {_v(s.get('real_time_factor'))} | {procs} | {r['wall_s']:.0f} s |"
+        res = r["resources"]
+        procs = sum(e.get("processes", 0) for e in res.get("by_kind", {}).values())
+        sep = f.get("min_separation") or {}
+        closest = (
+            f"{_v(f.get('min_separation_m'))} m (agents {sep['agents'][0]} and {sep['agents'][1]}, {sep['t_s']:.1f} s)"
+            if f.get("min_separation_m") is not None and sep.get("agents")
+            else "–"
         )
+        lines.append(
+            f"| {r['agents']:,} | {r['speedup']} / {_v(s.get('real_time_factor'))} | {r['outcome']} | "
+            f"{_v(f.get('converged_0p5_s'))} / {_v(f.get('converged_0p1_s'))} s | {_v(f.get('final_max_error_m'))} m | {closest} | "
+            f"{_v(b.get('setpoint_rate_hz_median'))} | {_v(b.get('missed_pct'))} % | "
+            f"{_v(b.get('latency_ms_p50'))} ms / {_v(b.get('latency_ms_p99'))} ms | {procs}, {_v(res.get('coverage_cores'))} | {r['wall_s']:.0f} s |"
+        )
+    lines += [
+        "",
+        "The bridges' separation counters in the same runs: corrections made / proximity readings too old to use "
+        "(and so not used) / holds for a stale neighbour: "
+        + "; ".join(
+            f"{r['agents']:,} agents {r['bridges'].get('separation_acts', 0):,} / {r['bridges'].get('nearby_stale', 0):,} / {r['bridges'].get('stale_holds', 0):,}"
+            for r in sorted(doc.values(), key=lambda r: r["layers"])
+            if "agents" in r
+        )
+        + ".",
+    ]
     return lines
 
 

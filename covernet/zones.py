@@ -46,6 +46,7 @@ class TargetIndex:
         self.lo = self.points.min(axis=0)
         self._per_cell = per_cell
         self._grid_built = False
+        self._x_order: np.ndarray | None = None
 
     def _build_grid(self) -> None:
         """The CSR grid, built on the first query that needs it."""
@@ -97,6 +98,8 @@ class TargetIndex:
         simplices = np.asarray(simplices, dtype=float)
         z, _, n = simplices.shape
         origin, inverse, ok = frames if frames is not None else geometry.simplex_frames(simplices)
+        if z == 1 and len(self.points) > STRIP_MIN_TARGETS:
+            return self._strip(simplices[0], origin, inverse, ok, tol)
         if z <= DENSE_ZONES:
             mask, coords = self._dense(origin, inverse, ok, tol)
             owner, h_idx = np.nonzero(mask)
@@ -110,6 +113,30 @@ class TargetIndex:
         if not hits:
             return ZoneHits(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n + 1)))
         return ZoneHits(*(np.concatenate([h[i] for h in hits]) for i in range(3)))
+
+    def _strip(
+        self, simplex: np.ndarray, origin: np.ndarray, inverse: np.ndarray, ok: np.ndarray, tol: float
+    ) -> ZoneHits:
+        """One zone ``(n+1, n)`` in a large world (the sensor's question): only the targets in
+        the strip of its x extent, found by bisection of the targets sorted by x, are tested
+        (tens of microseconds, where the grid's many-zone bookkeeping costs half a millisecond)."""
+        n = self.dim
+        if not ok[0]:
+            return ZoneHits(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n + 1)))
+        if self._x_order is None:
+            self._x_order = np.argsort(self.points[:, 0], kind="stable")
+            self._x_sorted = self.points[self._x_order, 0]
+        lo, hi = simplex.min(axis=0), simplex.max(axis=0)
+        pad = 1e-6 * (1.0 + float((hi - lo).max()))  # wider than the inside test's tolerance
+        a, b = np.searchsorted(self._x_sorted, [lo[0] - pad, hi[0] + pad], side="left")
+        idx = self._x_order[a:b]
+        pts = self.points[idx]
+        idx = idx[((pts >= lo - pad) & (pts <= hi + pad)).all(axis=1)]
+        coords = geometry.barycentric(self.points[idx], origin, inverse, np.zeros(len(idx), np.int64))
+        keep = geometry.inside(coords, tol)
+        idx, coords = idx[keep], coords[keep]
+        order = np.argsort(idx)
+        return ZoneHits(np.zeros(len(idx), np.int64), idx[order], coords[order])
 
     def _candidates(self, simplices: np.ndarray, ok: np.ndarray):
         """Chunks ``(owner, sorted index)`` of the targets in the grid cells each zone covers
@@ -305,6 +332,9 @@ QUERY_CHUNK = 2_000_000
 
 #: Up to this many zones, :meth:`TargetIndex.query` tests every target against every zone.
 DENSE_ZONES = 16
+
+#: A single zone in a world of more targets than this is answered from an x-sorted strip.
+STRIP_MIN_TARGETS = 1000
 
 #: Above this many zone-target pairs, :meth:`TargetIndex.centroids` uses the grid.
 DENSE_LIMIT = 200_000

@@ -89,6 +89,7 @@ class VehicleLinks:
     ) -> None:
         self.fleet = fleet
         self.position_rate_hz = position_rate_hz
+        self.time_scale = time_scale
         self.tap = tap
         self.links: list[MavConnection] = []
         self.views: list[VehicleView] = []
@@ -162,7 +163,10 @@ class VehicleLinks:
             for k in range(len(self.links)):
                 self._send(k, hb)
         for k, view in enumerate(self.views):
-            if now - view.position_wall > 1.0 and now - self._rate_asked[k] > 1.0:
+            # positions a second late (wall; as late as three periods at a slow speed factor):
+            # ask again, no more often than that
+            late_s = max(1.0, 3.0 / (self.position_rate_hz * self.time_scale))
+            if now - view.position_wall > late_s and now - self._rate_asked[k] > late_s:
                 self._rate_asked[k] = now
                 self.command(
                     k,

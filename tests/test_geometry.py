@@ -251,3 +251,23 @@ def test_grid_query_with_targets_on_one_line() -> None:
         for h in np.flatnonzero(geometry.inside(geometry.barycentric_in(pts, zones[z]))).tolist()
     }
     assert got == want and len(want) > 0
+
+
+def test_one_zone_in_a_large_world_from_the_strip_matches_every_target_tested(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the sensor's question: one zone among 20,000 targets, some on the zones' vertices and edges
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-200, 200, size=(20_000, 2))
+    zones_ = _random_simplices(rng, 60, 2, scale=20)
+    pts[:60] = zones_[:, 0]  # a target on a vertex of each zone
+    pts[60:120] = 0.5 * (zones_[:, 1] + zones_[:, 2])  # and one on an edge
+    index = TargetIndex(pts, np.ones(len(pts)))
+    strips = [index.query(z[None]) for z in zones_]
+    monkeypatch.setattr(zones, "STRIP_MIN_TARGETS", 10**9)  # every target against the zone
+    dense = [index.query(z[None]) for z in zones_]
+    assert sum(len(h.index) for h in strips) > 120
+    for a, b in zip(strips, dense, strict=True):
+        np.testing.assert_array_equal(a.index, b.index)
+        np.testing.assert_array_equal(a.owner, b.owner)
+        np.testing.assert_allclose(a.coords, b.coords, atol=1e-12)
