@@ -22,7 +22,7 @@ from covernet.separation import separate_one
 from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.mavconn import MavConnection
-from fleet.simpace import SimPace
+from fleet.simpace import SimPace, heartbeat_period_wall_s
 
 M = mavlink2
 log = logging.getLogger(__name__)
@@ -232,7 +232,7 @@ class Bridge:
                     self.sim_time_s = msg.time_boot_ms / 1000.0
                     self.position_wall = now_wall
                     self.pace.observe(self.sim_time_s, now_wall)
-        if now_wall - self.last_heartbeat_sent >= 1.0:
+        if now_wall - self.last_heartbeat_sent >= heartbeat_period_wall_s(self.pace.rate()):
             self.link.send(
                 M.MAVLink_heartbeat_message(
                     M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3

@@ -3,7 +3,8 @@ states, the sensor, and the tick that all bridges of the fleet keep in phase.
 
 Every tick (``1 / (setpoint_rate_hz * pace)`` wall seconds, aligned to the wall clock so that
 bridges on every host tick together; the pace is the mission's ``time_scale``, or the slower
-pace the vehicles' clocks show, rounded to a :func:`fleet.simpace.pace_level`) each bridge publishes its state; a few milliseconds
+pace the vehicles' clocks show, rounded to a :func:`fleet.simpace.pace_level`) each bridge
+publishes its state; a few milliseconds
 later, once its in-neighbours' states of this tick have arrived (or at the tick's deadline), it
 decides and sends its setpoint, so a setpoint is built from states a few milliseconds old.
 
@@ -25,7 +26,7 @@ import zenoh
 from agent_bridge.bridge import Bridge
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Mission, Nearby, ZoneQuery, ZoneTargets
-from fleet.simpace import level_scale, pace_level
+from fleet.simpace import WINDOW_S, level_scale, pace_level
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +47,8 @@ MISSION_RETRY_S = 1.0
 COVERAGE_EVERY = 4
 #: Samples a neighbour's ring channel keeps (only the newest matters).
 RING = 16
+#: Wall seconds a tick level is kept once taken (a new measurement window).
+LEVEL_HOLD_S = WINDOW_S
 
 
 class BridgeHost:
@@ -79,6 +82,7 @@ class BridgeHost:
         self._layer: dict[int, int] = {}
         #: the tick's pace level (0: the mission's time_scale), see fleet.simpace
         self.pace_level = 0
+        self._level_since = -math.inf
         self._scale = 1.0
         #: (tick wall time, ms late) of every tick this process woke for half a period late
         self.late_ticks: list[tuple[float, float]] = []
@@ -256,20 +260,23 @@ class BridgeHost:
     def _pace(self, mission: Mission) -> float:
         """The tick's speed factor: the mission's, or the level of the slower pace the hosted
         vehicles' clocks show (their median), so that the fleet decides at its rate per
-        simulated second whatever pace the simulator keeps."""
+        simulated second whatever pace the simulator keeps. A step up (the simulator runs
+        faster than the tick) is taken at once; a step down only LEVEL_HOLD_S after the last
+        change: the pace answers the level, and processes that changed level often would tick
+        out of phase."""
         measured = [m for b in self.bridges.values() if (m := b.pace.measured()) is not None]
-        level = pace_level(
-            mission.time_scale, statistics.median(measured) if measured else None, self.pace_level
-        )
-        if level != self.pace_level:
+        pace = statistics.median(measured) if measured else None
+        level = pace_level(mission.time_scale, pace, self.pace_level)
+        now = time.monotonic()
+        if level < self.pace_level or (level > self.pace_level and now - self._level_since >= LEVEL_HOLD_S):
             log.info(
                 "the vehicles' clocks run at %.3gx real time: ticking at %.3gx (the mission asks %.3gx)",
-                statistics.median(measured),
+                pace,
                 level_scale(mission.time_scale, level),
                 mission.time_scale,
             )
-            self.pace_level = level
-        self._scale = level_scale(mission.time_scale, level)
+            self.pace_level, self._level_since = level, now
+        self._scale = level_scale(mission.time_scale, self.pace_level)
         return self._scale
 
     def _tick(self, tick: float, period: float) -> bool:

@@ -89,3 +89,16 @@ def pace_level(asked: float, measured: float | None, level: int) -> int:
     while level > 0 and measured > LEVEL_UP * level_scale(asked, level):
         level -= 1
     return level
+
+
+#: A heartbeat goes at least this often (wall seconds), however slow the simulation: the sitl
+#: forgets a client silent for a minute (sitl.server.CLIENT_EXPIRY_S).
+HEARTBEAT_MAX_WALL_S = 10.0
+
+
+def heartbeat_period_wall_s(pace: float) -> float:
+    """Wall seconds between a client's 1 Hz heartbeats at simulation pace ``pace``: one
+    simulated second (one wall second at real time or faster), at most HEARTBEAT_MAX_WALL_S.
+    At 0.03x real time, 1 Hz of wall time would be 33 heartbeats per simulated second from
+    every client, a tenth of the sitl's CPU on a 1,461-vehicle fleet."""
+    return min(1.0 / min(pace, 1.0), HEARTBEAT_MAX_WALL_S)

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from fleet import frames
 from fleet.fleetfile import Fleet
 from fleet.mavconn import MavConnection
+from fleet.simpace import heartbeat_period_wall_s
 
 M = mavlink2
 GCS_SYSTEM_ID = 255
@@ -154,8 +155,9 @@ class VehicleLinks:
                     self.events.append((view.agent_id, text))
 
     def keepalive(self, now: float) -> None:
-        """GCS heartbeats at 1 Hz; ask for the position rate until positions flow."""
-        if now - self._last_heartbeat >= 1.0:
+        """GCS heartbeats at 1 Hz (of simulated time); ask for the position rate until positions
+        flow."""
+        if now - self._last_heartbeat >= heartbeat_period_wall_s(self.time_scale):
             self._last_heartbeat = now
             hb = M.MAVLink_heartbeat_message(
                 M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3

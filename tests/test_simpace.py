@@ -2,10 +2,26 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from support import REPO
 
-from fleet.simpace import LEVEL_RATIO, MAX_LEVEL, SimPace, level_scale, pace_level
+from agent_bridge.bridge import Bridge
+from fleet.codecs import Nearby
+from fleet.fleetfile import load
+from fleet.simpace import (
+    HEARTBEAT_MAX_WALL_S,
+    LEVEL_RATIO,
+    MAX_LEVEL,
+    SimPace,
+    heartbeat_period_wall_s,
+    level_scale,
+    pace_level,
+)
+from gcs.mission import mission_for
+from sitl.server import CLIENT_EXPIRY_S
 
 
 def feed(
@@ -96,3 +112,40 @@ def test_the_slowest_level_is_a_floor():
     pace = SimPace(1.0)
     feed(pace, 0.0, 20.0)  # a frozen clock
     assert pace.rate() == level_scale(1.0, MAX_LEVEL)
+
+
+def test_a_bridge_ages_its_proximity_reading_by_its_vehicles_clock():
+    """The sitl runs at half the factor asked: a reading 8 wall seconds old is 0.4 simulated
+    seconds old (usable; by the asked factor it would be 0.8 s, too old), and the vehicle it
+    reports is carried 0.4 s along its velocity."""
+    bridge = Bridge(1, "udpout:127.0.0.1:9")
+    mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 1, "coverage", time_scale=0.1)
+    bridge.set_mission(mission)
+    for k in range(81):  # 20 wall seconds of a clock at 0.05x, up to wall 100 (sim 10)
+        wall = 80.0 + 0.25 * k
+        bridge.pace.observe(10.0 + (wall - 100.0) * 0.05, wall)
+    bridge.pos_m, bridge.vel_m_s = np.array([0.0, 0.0, 10.0]), np.zeros(3)
+    bridge.sim_time_s, bridge.position_wall = 10.0, 100.0
+    # a vehicle 2 m east at sim 10.0, closing at 1 m/s
+    bridge.on_nearby(Nearby(1, 10.0, np.array([[2.0, 0.0, 10.0]]), np.array([[-1.0, 0.0, 0.0]])), 100.0)
+    sep = mission.separation
+    out = bridge.separated(np.array([5.0, 0.0, 10.0]), 108.0)
+    # it is at 1.6 m by now: this vehicle may take half the gap beyond min + margin
+    assert out[0] == pytest.approx((1.6 - sep.min_m - sep.margin_m) / 2, abs=1e-6)
+    assert bridge.nearby_stale == 0
+    # by the asked factor alone, the same reading is too old
+    slow = Bridge(1, "udpout:127.0.0.1:9")
+    slow.set_mission(replace(mission))
+    slow.pos_m, slow.vel_m_s, slow.sim_time_s, slow.position_wall = bridge.pos_m, np.zeros(3), 10.0, 100.0
+    slow.on_nearby(bridge.nearby, 100.0)
+    assert np.array_equal(slow.separated(np.array([5.0, 0.0, 10.0]), 108.0), [5.0, 0.0, 10.0])
+    assert slow.nearby_stale == 1
+    bridge.close()
+    slow.close()
+
+
+def test_heartbeats_go_once_a_simulated_second_within_the_sitls_client_expiry():
+    assert heartbeat_period_wall_s(1.0) == 1.0
+    assert heartbeat_period_wall_s(4.0) == 1.0  # faster than real time: still 1 Hz of wall time
+    assert heartbeat_period_wall_s(0.25) == 4.0
+    assert heartbeat_period_wall_s(0.01) == HEARTBEAT_MAX_WALL_S < CLIENT_EXPIRY_S
