@@ -28,10 +28,10 @@ PARTS = ("method", "separation", "sitl", "live", "recorder", "large")
 LIVE_LAYERS = (1, 2, 3)
 #: The large live fleets, slower than real time: (layers, speed factor, fleet file in deploy/);
 #: 489 and 1,461 agents over 400 m and 600 m squares (the default 100 m square is too small).
-LARGE = ((5, 0.1, "large-5-layers.toml"), (6, 0.03, "large-6-layers.toml"))
+LARGE = ((5, 0.1, "large-5-layers.toml"), (6, 0.05, "large-6-layers.toml"))
 #: Simulated seconds of coverage before a large run gives up converging, and wall seconds
 #: before bench/run stops one.
-LARGE_MAX_COVERAGE_S = 60
+LARGE_MAX_COVERAGE_S = 90
 LARGE_TIMEOUT_S = 5400
 
 
