@@ -40,6 +40,8 @@ LINK_TIMEOUT_S = 1.0
 #: vehicle leaves); one older than this (simulated seconds) is too old to carry forward and
 #: counts as a lost sensor.
 NEARBY_HOLD_S = 0.5
+#: Wall seconds a zone query waits for the sensor's answer (one is in flight at a time).
+SENSOR_QUERY_TIMEOUT_S = 2.0
 #: The ground station gone this long (simulated seconds) counts as lost for the mission's
 #: ``on_gcs_loss`` policy (its liveliness token goes when its process or its link dies).
 GCS_LOSS_S = 1.0
@@ -442,9 +444,11 @@ class Bridge:
         if (
             query is not None
             and self.query_pending_since is not None
-            and now_wall - self.query_pending_since < 0.5
+            and now_wall - self.query_pending_since < SENSOR_QUERY_TIMEOUT_S
         ):
-            query = None  # one query in flight at a time
+            # one query in flight at a time, until answered or timed out: a slow fleet's sitl
+            # answers later than a fixed half second, and asking again then doubled its load
+            query = None
         if query is not None:
             self.query_pending_since = now_wall
             self.stats.queries += 1
