@@ -255,11 +255,16 @@ class MavClient:
         return self.wait("PARAM_VALUE", lambda m: _name(m.param_id) == name, timeout_s)
 
     def set_param(self, name: str, value: float, timeout_s: float = 3.0):
+        """One PARAM_SET; the PARAM_VALUE that answers it, whatever value it shows (a refused
+        value shows the old one), or None after ``timeout_s``."""
         self.drain()
+        self._send_param_set(name, value)
+        return self.wait("PARAM_VALUE", lambda m: _name(m.param_id) == name, timeout_s)
+
+    def _send_param_set(self, name: str, value: float) -> None:
         self.send(
             M.MAVLink_param_set_message(self.target_system, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
         )
-        return self.wait("PARAM_VALUE", lambda m: _name(m.param_id) == name, timeout_s)
 
     def set_param_confirmed(self, name: str, value: float, timeout_s: float = 30.0):
         """PARAM_SET until a PARAM_VALUE shows ``value`` (or None after ``timeout_s``): on an
@@ -268,11 +273,7 @@ class MavClient:
         deadline = time.monotonic() + timeout_s
         self.drain()
         while time.monotonic() < deadline:
-            self.send(
-                M.MAVLink_param_set_message(
-                    self.target_system, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32
-                )
-            )
+            self._send_param_set(name, value)
             reply = self.wait(
                 "PARAM_VALUE",
                 lambda m: _name(m.param_id) == name and m.param_value == pytest.approx(value),

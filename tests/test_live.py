@@ -106,7 +106,11 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     assert all(e["cpu_s"] > 0 and e["peak_rss_mb_max"] > 10 for e in kinds.values())
     assert sum(e["processes"] for e in kinds.values()) >= 3
     assert doc["processes"]["bridges"]["reported"] == 57
-    assert doc["processes"]["bridges"]["setpoint_rate_hz_median"] > 15.0
+    # setpoints per simulated second (a lagging sitl slows the bridges' tick, fleet/simpace.py)
+    sim_rate = (
+        doc["processes"]["bridges"]["setpoint_rate_hz_median"] / doc["processes"]["sitl"]["real_time_factor"]
+    )
+    assert sim_rate > 15.0, sim_rate
     assert _ports_free(load(fleet_path)) == [], "gcs up left a child running"
     # the flight log tells the same story as gcs up
     rc, review, err = _log_summary(log)
