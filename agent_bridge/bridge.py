@@ -428,7 +428,10 @@ class Bridge:
             points, intensity = cache.points, cache.intensity
         else:
             query = ZoneQuery(zone, mission.sensor_margin_m)
-            if cache is not None and not cache.regenerated:
+            if cache is not None:
+                # meanwhile the last answer's targets that lie in this zone, a regenerated
+                # answer's too: a zone that moves a little every tick never matched its answer
+                # again, and the follower kept its last weights (at 1,461 agents, most of them)
                 points, intensity = cache.points, cache.intensity
         decision = self.law.decide(nbr, points, intensity, None, self.pos_m)
         if decision.state == 3 and query is None:  # STATE_EMPTY: no target inside; ask for this zone exactly
