@@ -91,8 +91,9 @@ class SensorCache:
 @dataclass
 class BridgeStats:
     """What the bridge did: setpoints sent of those due (ticks in coverage or hold with a live
-    link; ``ticks_due`` counts those a starved process never ran), decisions, sensor queries, stale-neighbour holds, and the neighbour-state ->
-    setpoint latencies (ms, wall clock, the newest neighbour state used)."""
+    link; ``ticks_due`` counts those a starved process never ran), decisions, sensor queries,
+    stale-neighbour holds, and the neighbour-state -> setpoint latencies (ms, wall clock, the
+    newest neighbour state used)."""
 
     setpoints: int = 0
     due: int = 0
