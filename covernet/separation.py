@@ -27,10 +27,21 @@ own position inside it while the pair is farther apart than ``min_m + margin_m``
 position target is approached without overshoot, the pair does not come closer than that.
 Far from everyone, and at any configuration whose agents are at least ``min_m + margin_m``
 apart (the plan's, for one), the setpoint is the law's, so the plan's fixed point is untouched.
+
+Sliding along the faces does not get an agent past two vehicles closer together than it can
+pass between: it stops at the corner of its cell nearest its goal, and a crowd of such agents
+stalls for good (on the 1,461-agent mission, dozens of followers 5-20 m from their plan). The
+paper's authors resolve it with a right-hand rule; here an agent that the cell would keep from
+making ``BLOCKED_PROGRESS`` of its way (and whose goal is farther than the distance to keep)
+aims ``RIGHT_HAND_TURN_RAD`` to the right of its goal instead, projected onto the same cell.
+Every agent turns the same way, so two that meet head-on pass each other like traffic, and one
+behind a wall walks along it to its end. The cell bounds the turned setpoint as it bounds the
+law's, so the turn costs no separation.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +49,11 @@ from scipy.spatial import cKDTree
 
 #: Projections onto the cell's faces per decision (the cell has a face per vehicle near).
 PROJECTION_ROUNDS = 20
+#: An agent is blocked when its cell lets it make less than this share of its way to the goal
+#: (of at most a metre of it).
+BLOCKED_PROGRESS = 0.1
+#: A blocked agent aims this far to the right (clockwise, seen from above) of its goal.
+RIGHT_HAND_TURN_RAD = math.radians(60.0)
 
 
 @dataclass(frozen=True)
@@ -107,8 +123,21 @@ def separate_one(
     limit = np.maximum(limit, np.minimum(half_gap, 0.0))
     if holding:
         limit = np.where(half_gap < 0.0, half_gap, np.inf)
-    out[:2] = pos_m[:2] + _project(out[:2] - pos_m[:2], away, limit)
+    wanted = out[:2] - pos_m[:2]
+    step = _project(wanted, away, limit)
+    way_m = float(np.hypot(*wanted))
+    if not holding and way_m > params.min_m + params.margin_m:
+        goal_dir = wanted / way_m
+        if step @ goal_dir < BLOCKED_PROGRESS * min(way_m, 1.0):
+            step = _project(_turned_right(goal_dir) * min(way_m, params.sense_m / 2), away, limit)
+    out[:2] = pos_m[:2] + step
     return out
+
+
+def _turned_right(direction: np.ndarray) -> np.ndarray:
+    """``direction`` ``(2,)`` (x east, y north) turned ``RIGHT_HAND_TURN_RAD`` clockwise."""
+    c, s = math.cos(RIGHT_HAND_TURN_RAD), math.sin(RIGHT_HAND_TURN_RAD)
+    return np.array([c * direction[0] + s * direction[1], -s * direction[0] + c * direction[1]])
 
 
 def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndarray:

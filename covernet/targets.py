@@ -2,7 +2,8 @@
 
 A target set is map-frame positions (x east, y north, z up, metres) with an intensity in
 ``(0, 1]`` each. The built-in shapes are the paper's three figures (elliptic, multi-circular and
-triangular distributions, 500 points each), drawn from a seeded generator and placed around a
+triangular distributions, 500 points each) and a uniform density (coverage's textbook case,
+whose plan spreads the fleet the most), drawn from a seeded generator and placed around a
 centre at a scale, so that they fit any leading polygon.
 """
 
@@ -17,7 +18,9 @@ import numpy as np
 
 from covernet.errors import TargetError
 
-BUILTIN_SHAPES = ("ellipse", "circles", "triangle")
+BUILTIN_SHAPES = ("ellipse", "circles", "triangle", "uniform")
+#: The uniform shape fills the disc of this radius, times the scale (inside the inscribed circle).
+UNIFORM_RADIUS = 0.95
 CSV_HEADER = ("x", "y", "z", "intensity")
 
 
@@ -92,6 +95,10 @@ def _triangle(rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndar
     return bary @ corners, 0.25 + 0.75 * bary[:, 2]
 
 
+def _uniform(rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray]:
+    return UNIFORM_RADIUS * _uniform_disc(rng, count), np.ones(count)
+
+
 def builtin(
     name: str,
     count: int = 500,
@@ -100,21 +107,23 @@ def builtin(
     scale_m: float = 50.0,
     ground_z_m: float = 0.0,
 ) -> Targets:
-    """One of the paper's three target distributions.
+    """One of the paper's three target distributions, or a uniform one.
 
     Args:
-        name: ``"ellipse"``, ``"circles"`` or ``"triangle"``.
+        name: ``"ellipse"``, ``"circles"``, ``"triangle"`` or ``"uniform"`` (intensity 1 on a
+            disc of radius ``UNIFORM_RADIUS``).
         count: number of points (the paper: 500).
         seed: generator seed; the same seed gives the same points.
         centre_xy: where the shape is centred, map frame, metres.
         scale_m: radius of the unit disc the shape is drawn in (shape coordinates lie in
-            [-0.75, 0.75], so a scale of the polygon's inradius keeps them inside).
+            [-0.75, 0.75], the uniform shape's within ``UNIFORM_RADIUS`` of the centre, so a scale of the
+            polygon's inradius keeps them inside).
         ground_z_m: the targets' height (they lie on the ground).
 
     Returns:
         ``count`` targets with intensities in (0, 1].
     """
-    shapes = {"ellipse": _ellipse, "circles": _circles, "triangle": _triangle}
+    shapes = {"ellipse": _ellipse, "circles": _circles, "triangle": _triangle, "uniform": _uniform}
     if name not in shapes:
         raise TargetError(f"unknown target shape {name!r} (one of {', '.join(BUILTIN_SHAPES)})")
     if count < 1:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from covernet.errors import TargetError
-from covernet.targets import BUILTIN_SHAPES, Targets, builtin, load_csv, write_csv
+from covernet.targets import BUILTIN_SHAPES, UNIFORM_RADIUS, Targets, builtin, load_csv, write_csv
 
 
 @pytest.mark.parametrize("shape", BUILTIN_SHAPES)
@@ -20,8 +20,11 @@ def test_builtin_shape(shape: str) -> None:
     assert (t.intensity > 0).all() and (t.intensity <= 1).all()
     assert np.isfinite(t.positions).all()
     assert (t.positions[:, 2] == 0.0).all()
-    # shape coordinates lie in [-0.75, 0.75] times the scale
-    assert np.abs(t.positions[:, :2]).max() <= 0.75 * 50.0
+    # shape coordinates lie in [-0.75, 0.75] times the scale, the uniform disc's within its radius
+    if shape == "uniform":
+        assert np.hypot(*t.positions[:, :2].T).max() <= UNIFORM_RADIUS * 50.0
+    else:
+        assert np.abs(t.positions[:, :2]).max() <= 0.75 * 50.0
     assert t.name == shape
 
 
@@ -33,7 +36,8 @@ def test_builtin_is_deterministic_per_seed(shape: str) -> None:
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.intensity, b.intensity)
     assert not np.array_equal(a.positions, c.positions)
-    assert not np.array_equal(a.intensity, c.intensity)
+    if shape != "uniform":  # intensity 1 everywhere
+        assert not np.array_equal(a.intensity, c.intensity)
 
 
 @pytest.mark.parametrize("shape", BUILTIN_SHAPES)
@@ -56,6 +60,14 @@ def test_builtin_rejects_unknown_shape_and_zero_count() -> None:
         builtin("hexagon")
     with pytest.raises(TargetError):
         builtin("ellipse", count=0)
+
+
+def test_the_uniform_shape_has_one_intensity_and_fills_its_disc_evenly() -> None:
+    t = builtin("uniform", count=20000, seed=2, scale_m=100.0)
+    assert (t.intensity == 1.0).all()
+    r = np.hypot(*t.positions[:, :2].T) / (UNIFORM_RADIUS * 100.0)
+    inner = np.count_nonzero(r <= np.sqrt(0.5)) / len(r)  # half the disc's area
+    assert abs(inner - 0.5) < 0.02
 
 
 def test_targets_validation() -> None:
