@@ -71,6 +71,54 @@ def test_a_crowd_bounds_the_setpoint_by_every_face() -> None:
     )
 
 
+def _walk(goal_m, wall_m, steps: int = 200) -> tuple[np.ndarray, float]:
+    """A vehicle that reaches each corrected setpoint by the next decision, from the origin
+    towards ``goal_m`` past vehicles that stay put: where it ends and its closest approach."""
+    pos, closest = np.array([0.0, 0.0, 10.0]), np.inf
+    for _ in range(steps):
+        pos = separate_one(goal_m, pos, np.zeros(3), wall_m, P)
+        closest = min(closest, float(np.hypot(*(wall_m[:, :2] - pos[:2]).T).min()))
+    return pos, closest
+
+
+def test_a_blocked_agent_walks_round_a_wall_it_cannot_pass_through(monkeypatch) -> None:
+    """Three vehicles 1.6 m apart across the way leave no gap to pass (2.4 m would): sliding
+    along the faces stops where the middle one's face is square to the goal, the right-hand
+    rule walks along them and round the end, and the goal is reached, never closer than
+    min + margin to any."""
+    import covernet.separation as separation
+
+    goal = np.array([10.0, 0.0, 10.0])
+    wall = np.array([[3.0, 1.6, 10.0], [3.0, 0.0, 10.0], [3.0, -1.6, 10.0]])
+    pos, closest = _walk(goal, wall)
+    assert np.hypot(*(pos - goal)[:2]) < 0.01
+    assert closest >= P.min_m + P.margin_m - 1e-9
+    assert pos[2] == 10.0
+    monkeypatch.setattr(separation, "BLOCKED_PROGRESS", -np.inf)  # the rule off: stuck
+    stuck, _ = _walk(goal, wall)
+    assert np.hypot(*(stuck - goal)[:2]) > 5.0
+
+
+def _head_on(steps: int = 300) -> tuple[np.ndarray, np.ndarray, float]:
+    a, b = np.array([0.0, 0.0, 10.0]), np.array([10.0, 0.0, 10.0])
+    goal_a, goal_b = b.copy(), a.copy()
+    closest = np.inf
+    for _ in range(steps):
+        a, b = (
+            separate_one(goal_a, a, np.zeros(3), b[None], P),
+            separate_one(goal_b, b, np.zeros(3), a[None], P),
+        )
+        closest = min(closest, float(np.hypot(*(a - b)[:2])))
+    return a - goal_a, b - goal_b, closest
+
+
+def test_two_agents_meeting_head_on_get_past_each_other_keeping_their_distance() -> None:
+    """Each aims at the other's start: they swap places, never closer than min + margin."""
+    miss_a, miss_b, closest = _head_on()
+    assert np.hypot(*miss_a[:2]) < 0.01 and np.hypot(*miss_b[:2]) < 0.01
+    assert closest >= P.min_m + P.margin_m - 1e-9
+
+
 def test_the_fleet_version_is_each_agent_s_own() -> None:
     rng = np.random.default_rng(3)
     pos = np.column_stack([rng.uniform(-6, 6, (12, 2)), np.full(12, 10.0)])
