@@ -150,6 +150,7 @@ class Bridge:
         self.nearby_wall = -math.inf
         self.separation_acts = 0
         self.nearby_stale = 0
+        self._nearby_was_stale = False
         #: wall time the ground station's liveliness token went (None: it is alive), set by the host
         self.gcs_lost_wall: float | None = None
         self._gcs_hold = False
@@ -285,20 +286,33 @@ class Bridge:
         mission keeps no separation. Every position is carried forward to this moment (the
         vehicle's own, from its last LOCAL_POSITION_NED, and the others', from the reading) so
         that the delays of the links do not eat into the separation. A reading older than
-        NEARBY_HOLD_S is not used and counted in ``nearby_stale``."""
+        NEARBY_HOLD_S is not used, counted in ``nearby_stale``, and the vehicle brakes where it
+        is (its carried-forward position, at the setpoint's altitude) until a new one comes."""
         mission = self.mission
         reading = self.nearby
         if mission is None or mission.separation is None or reading is None or self.pos_m is None:
             return setpoint
-        if len(reading.pos_m) == 0:
-            return setpoint
         now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * self.pace.rate()
         age_s = now_sim_s - reading.sim_time_s
-        if age_s > NEARBY_HOLD_S:
-            self.nearby_stale += 1
-            return setpoint
         own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)
         pos_m = self.pos_m + self.vel_m_s * own_age_s
+        if age_s > NEARBY_HOLD_S:
+            # the sensor has gone quiet: who is near is not known, so brake where the vehicle
+            # is rather than fly the law's setpoint unchecked
+            self.nearby_stale += 1
+            if not self._nearby_was_stale:
+                log.warning(
+                    "agent %d: proximity reading %.2f s old (simulated); braking until a new one",
+                    self.agent_id,
+                    age_s,
+                )
+            self._nearby_was_stale = True
+            return np.array([pos_m[0], pos_m[1], setpoint[2]])
+        if self._nearby_was_stale:
+            log.info("agent %d: proximity readings again; covering", self.agent_id)
+            self._nearby_was_stale = False
+        if len(reading.pos_m) == 0:
+            return setpoint
         others = reading.pos_m + reading.vel_m_s * max(age_s, 0.0)
         out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation, self._holding())
         if not np.array_equal(out, setpoint):

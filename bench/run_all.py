@@ -127,9 +127,16 @@ def part_large(tmp: Path, quick: bool) -> dict:
     out: dict = {}
     for layers, speed, name in LARGE[:1] if quick else LARGE:
         fleet = REPO / "deploy" / name
-        doc_path = tmp / f"large-{layers}.json"
+        doc_path, log_path = tmp / f"large-{layers}.json", tmp / f"large-{layers}.mcap"
         cmd = ["-m", "gcs", "up", "--fleet", str(fleet), "--speedup", str(speed), "--until", "converged"]
-        cmd += ["--max-coverage-s", str(LARGE_MAX_COVERAGE_S), "--json", str(doc_path)]
+        cmd += [
+            "--max-coverage-s",
+            str(LARGE_MAX_COVERAGE_S),
+            "--json",
+            str(doc_path),
+            "--record",
+            str(log_path),
+        ]
         say(" ".join(cmd))
         started = time.monotonic()
         proc = subprocess.run(
@@ -150,9 +157,32 @@ def part_large(tmp: Path, quick: bool) -> dict:
                 bridges=doc["processes"]["bridges"],
                 sitl=doc["processes"].get("sitl"),
                 resources=doc["resources"],
+                recorder=doc.get("recorder"),
             )
+        if log_path.exists():
+            entry["review"] = _review(tmp, log_path)
+            log_path.unlink()
         out[str(layers)] = entry
     return out
+
+
+def _review(tmp: Path, log_path: Path) -> dict:
+    """``gcs log summary`` of a large flight's log: how long it takes, and what it finds."""
+    summary_path = tmp / "review.json"
+    args = ["-m", "gcs", "log", "summary", "-q", "--out", str(summary_path), str(log_path)]
+    say(" ".join(args))
+    started = time.monotonic()
+    proc = subprocess.run([sys.executable, *args], cwd=REPO, stdout=subprocess.DEVNULL, timeout=1800)
+    wall_s = time.monotonic() - started
+    if proc.returncode != 0 or not summary_path.exists():
+        return {"wall_s": wall_s, "bytes": log_path.stat().st_size, "error": f"exit {proc.returncode}"}
+    flight = json.loads(summary_path.read_text()).get("flight") or {}
+    return {
+        "wall_s": wall_s,
+        "bytes": log_path.stat().st_size,
+        "converged_0p5_s": flight.get("converged_0p5_s"),
+        "min_separation_m": flight.get("min_separation_m"),
+    }
 
 
 # ------------------------------------------------------------------------------- the report
@@ -307,7 +337,7 @@ def md_large(doc: dict) -> list[str]:
     lines += [
         "",
         "The bridges' separation counters in the same runs: corrections made / proximity readings too old to use "
-        "(and so not used) / holds for a stale neighbour: "
+        "(the vehicle braked instead) / holds for a stale neighbour: "
         + "; ".join(
             f"{r['agents']:,} agents {r['bridges'].get('separation_acts', 0):,} / {r['bridges'].get('nearby_stale', 0):,} / {r['bridges'].get('stale_holds', 0):,}"
             for r in sorted(doc.values(), key=lambda r: r["layers"])
@@ -315,7 +345,31 @@ def md_large(doc: dict) -> list[str]:
         )
         + ".",
     ]
+    recorded = [r for r in sorted(doc.values(), key=lambda r: r["layers"]) if r.get("recorder")]
+    if recorded:
+        lines += [
+            "",
+            "The gcs recorded each flight (`gcs up --record`): "
+            + "; ".join(_md_recorded(r) for r in recorded)
+            + ". `gcs log summary` of the log finds the convergence time and closest approach as the gcs saw them.",
+        ]
     return lines
+
+
+def _md_recorded(r: dict) -> str:
+    rec, rev = r["recorder"], r.get("review") or {}
+    text = (
+        f"{r['agents']:,} agents {rec['messages']:,} messages, {rec['bytes'] / 1e6:.0f} MB, "
+        f"{rec['dropped']:,} not recorded"
+    )
+    if rev.get("error"):
+        text += f"; `gcs log summary` failed ({rev['error']})"
+    elif rev:
+        text += (
+            f"; its review took {rev['wall_s']:.0f} s and found 0.5 m at {_v(rev.get('converged_0p5_s'))} s, "
+            f"closest {_v(rev.get('min_separation_m'))} m"
+        )
+    return text
 
 
 def render(results: dict, info: dict, command: str, durations: dict) -> str:

@@ -441,6 +441,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         wall_s = time.time() - started
         children.stop()
         doc = _up_document(gs, resources, wall_s, done_reason, _stats_files(work, n))
+        if rec is not None:
+            rec.flush()
+            doc["recorder"] = {"path": str(rec.path), **rec.stats()}
         _print_summary(doc)
         if args.json:
             report.write_json(doc, args.json)

@@ -112,6 +112,9 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     )
     assert sim_rate > 15.0, sim_rate
     assert _ports_free(load(fleet_path)) == [], "gcs up left a child running"
+    recorder = doc["recorder"]  # what the recorder wrote by the end of the flight
+    assert recorder["path"] == str(log) and recorder["dropped"] == 0
+    assert recorder["messages"] > 57 * 100 and 0 < recorder["bytes"] <= log.stat().st_size
     # the flight log tells the same story as gcs up
     rc, review, err = _log_summary(log)
     assert rc == 0, err

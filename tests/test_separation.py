@@ -216,21 +216,26 @@ def test_the_bridge_carries_every_position_forward_to_the_moment_it_sends() -> N
     assert bridge.separation_acts == 1
 
 
-def test_the_bridge_ignores_an_empty_or_too_old_reading_and_counts_the_old_one() -> None:
+def test_the_bridge_brakes_on_a_too_old_reading_and_counts_it(caplog) -> None:
     from agent_bridge.bridge import NEARBY_HOLD_S
     from fleet.codecs import Nearby
 
-    bridge = _bridge_at([0, 0, 10], [0, 0, 0], sim_time_s=10.0, wall_s=100.0)
-    sp = np.array([0.5, 0.0, 10.0])
-    close = (np.array([[0.8, 0, 10]]), np.zeros((1, 3)))
+    bridge = _bridge_at([0, 0, 10], [2.0, 0, 0], sim_time_s=10.0, wall_s=100.0)
+    sp = np.array([5.0, 0.0, 12.0])
+    far = (np.array([[0.0, 20.0, 10]]), np.zeros((1, 3)))
     bridge.nearby = Nearby(6, 10.0, np.zeros((0, 3)), np.zeros((0, 3)))
-    assert np.array_equal(bridge.separated(sp, 100.0), sp)
-    bridge.nearby = Nearby(6, 10.0 - NEARBY_HOLD_S - 0.05, *close)
-    assert np.array_equal(bridge.separated(sp, 100.0), sp)
-    assert bridge.nearby_stale == 1
-    bridge.nearby = Nearby(6, 10.0, *close)
-    assert bridge.separated(sp, 100.0)[0] < 0.0
-    assert bridge.nearby_stale == 1
+    assert np.array_equal(bridge.separated(sp, 100.0), sp)  # nobody near: the law's
+    bridge.nearby = Nearby(6, 10.0 - NEARBY_HOLD_S - 0.05, np.zeros((0, 3)), np.zeros((0, 3)))
+    with caplog.at_level("WARNING", logger="agent_bridge.bridge"):
+        held = bridge.separated(sp, 100.0)
+        bridge.separated(sp, 100.0)
+    # nobody known near any more: brake where the vehicle is, at the setpoint's altitude
+    assert held == pytest.approx([0.0, 0.0, 12.0])
+    assert bridge.nearby_stale == 2
+    assert sum("proximity reading" in r.getMessage() for r in caplog.records) == 1  # once a spell
+    bridge.nearby = Nearby(6, 10.0, *far)
+    assert np.array_equal(bridge.separated(sp, 100.0), sp)  # fresh again, nobody in range
+    assert bridge.nearby_stale == 2
 
 
 def test_a_dense_fleet_does_not_run_away(tmp_path) -> None:
