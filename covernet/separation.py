@@ -47,13 +47,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-#: Projections onto the cell's faces per decision (the cell has a face per vehicle near).
+#: Projections onto the faces of a cell left empty by pairs already too close.
 PROJECTION_ROUNDS = 20
 #: An agent is blocked when its cell lets it make less than this share of its way to the goal
 #: (of at most a metre of it).
 BLOCKED_PROGRESS = 0.1
 #: A blocked agent aims this far to the right (clockwise, seen from above) of its goal.
-RIGHT_HAND_TURN_RAD = math.radians(60.0)
+RIGHT_HAND_TURN_RAD = math.radians(90.0)
 
 
 @dataclass(frozen=True)
@@ -141,15 +141,42 @@ def _turned_right(direction: np.ndarray) -> np.ndarray:
 
 
 def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """``offset`` ``(2,)`` projected onto ``{o : -o . away_j <= limit_j}``: cyclic projection
-    onto the half-planes, the most violated first (exact for one or two active faces, and
-    bounded when a crowd leaves no room at all)."""
+    """``offset`` ``(2,)`` projected onto the cell ``{o : -o . away_j <= limit_j}``, exactly.
+
+    The nearest point of a convex polygon to a point outside it is the foot of the
+    perpendicular on one of its faces or one of its vertices, so it is the nearest feasible
+    point among those (a face per vehicle near: a few dozen candidates). Cyclic projection onto
+    the faces, used before, stopped after its rounds in a crowd with one setpoint in ten still
+    outside the cell (by up to 77 m on random crowds). An empty cell (pairs already too close,
+    pushed in contrary directions) falls back to that cyclic projection, bounded.
+    """
+    normal = -away
+    finite = np.isfinite(limit)
+    normal, limit = normal[finite], limit[finite]
+    if len(limit) == 0 or (normal @ offset <= limit + 1e-9).all():
+        return offset
+    feet = offset - (normal @ offset - limit)[:, None] * normal
+    i, j = np.triu_indices(len(limit), 1)
+    det = normal[i, 0] * normal[j, 1] - normal[i, 1] * normal[j, 0]
+    crossing = np.abs(det) > 1e-12
+    i, j, det = i[crossing], j[crossing], det[crossing]
+    corners = np.column_stack(
+        [
+            (limit[i] * normal[j, 1] - limit[j] * normal[i, 1]) / det,
+            (normal[i, 0] * limit[j] - normal[j, 0] * limit[i]) / det,
+        ]
+    )
+    candidates = np.vstack([feet, corners])
+    inside = (candidates @ normal.T <= limit + 1e-9).all(axis=1)
+    if inside.any():
+        candidates = candidates[inside]
+        return candidates[np.argmin(((candidates - offset) ** 2).sum(axis=1))]
     for _ in range(PROJECTION_ROUNDS):
-        excess = -(away @ offset) - limit
+        excess = normal @ offset - limit
         k = int(np.argmax(excess))
         if excess[k] <= 1e-9:
             break
-        offset = offset + excess[k] * away[k]
+        offset = offset - excess[k] * normal[k]
     return offset
 
 

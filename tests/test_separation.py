@@ -119,6 +119,29 @@ def test_two_agents_meeting_head_on_get_past_each_other_keeping_their_distance()
     assert closest >= P.min_m + P.margin_m - 1e-9
 
 
+def test_every_setpoint_stays_inside_its_cell_in_random_crowds() -> None:
+    """The projection is exact: cyclic projection onto the faces left about one setpoint in ten
+    outside the cell on such crowds (by up to 12 m), closer to a vehicle than its half."""
+    rng = np.random.default_rng(0)
+    pos, checked = np.array([0.0, 0.0, 10.0]), 0
+    for _ in range(2000):
+        m = int(rng.integers(1, 12))
+        others = np.column_stack([rng.uniform(-6, 6, (m, 2)), np.full(m, 10.0)])
+        dist = np.hypot(*others[:, :2].T)
+        if dist.min() < P.min_m + P.margin_m:
+            continue  # a pair already too close: pushed apart, tested above
+        vel = np.append(rng.normal(0, 3, 2), 0.0)
+        out = separate_one(np.append(rng.normal(0, 30, 2), 10.0), pos, vel, others, P)
+        near = dist <= P.sense_m
+        away = -others[near, :2] / dist[near, None]
+        towards = np.maximum(-(away @ vel[:2]), 0.0)
+        half = (dist[near] - P.min_m - P.margin_m) / 2
+        limit = np.maximum(half - P.horizon_s * towards - towards**2 / (2 * P.brake_m_s2), 0.0)
+        assert (-(away @ out[:2]) <= limit + 1e-6).all()
+        checked += 1
+    assert checked > 1000
+
+
 def test_the_fleet_version_is_each_agent_s_own() -> None:
     rng = np.random.default_rng(3)
     pos = np.column_stack([rng.uniform(-6, 6, (12, 2)), np.full(12, 10.0)])
