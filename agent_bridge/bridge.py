@@ -292,6 +292,10 @@ class Bridge:
         reading = self.nearby
         if mission is None or mission.separation is None or reading is None or self.pos_m is None:
             return setpoint
+        if len(reading.pos_m) == 0:
+            # the sensor publishes while someone is near and once empty when the last one
+            # leaves: an empty reading stays true however old it is
+            return setpoint
         now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * self.pace.rate()
         age_s = now_sim_s - reading.sim_time_s
         own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)
@@ -311,8 +315,6 @@ class Bridge:
         if self._nearby_was_stale:
             log.info("agent %d: proximity readings again; covering", self.agent_id)
             self._nearby_was_stale = False
-        if len(reading.pos_m) == 0:
-            return setpoint
         others = reading.pos_m + reading.vel_m_s * max(age_s, 0.0)
         out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation, self._holding())
         if not np.array_equal(out, setpoint):

@@ -245,14 +245,17 @@ def test_the_bridge_brakes_on_a_too_old_reading_and_counts_it(caplog) -> None:
 
     bridge = _bridge_at([0, 0, 10], [2.0, 0, 0], sim_time_s=10.0, wall_s=100.0)
     sp = np.array([5.0, 0.0, 12.0])
+    near = (np.array([[0.0, 6.0, 10]]), np.zeros((1, 3)))
     far = (np.array([[0.0, 20.0, 10]]), np.zeros((1, 3)))
-    bridge.nearby = Nearby(6, 10.0, np.zeros((0, 3)), np.zeros((0, 3)))
-    assert np.array_equal(bridge.separated(sp, 100.0), sp)  # nobody near: the law's
-    bridge.nearby = Nearby(6, 10.0 - NEARBY_HOLD_S - 0.05, np.zeros((0, 3)), np.zeros((0, 3)))
+    nobody = (np.zeros((0, 3)), np.zeros((0, 3)))
+    # the sensor sends one empty reading when the last vehicle leaves: true however old
+    bridge.nearby = Nearby(6, 10.0 - 5 * NEARBY_HOLD_S, *nobody)
+    assert np.array_equal(bridge.separated(sp, 100.0), sp)
+    bridge.nearby = Nearby(6, 10.0 - NEARBY_HOLD_S - 0.05, *near)
     with caplog.at_level("WARNING", logger="agent_bridge.bridge"):
         held = bridge.separated(sp, 100.0)
         bridge.separated(sp, 100.0)
-    # nobody known near any more: brake where the vehicle is, at the setpoint's altitude
+    # who is near now is not known: brake where the vehicle is, at the setpoint's altitude
     assert held == pytest.approx([0.0, 0.0, 12.0])
     assert bridge.nearby_stale == 2
     assert sum("proximity reading" in r.getMessage() for r in caplog.records) == 1  # once a spell
