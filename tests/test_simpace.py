@@ -133,12 +133,12 @@ def test_a_bridge_ages_its_proximity_reading_by_its_vehicles_clock():
     # it is at 1.6 m by now: this vehicle may take half the gap beyond min + margin
     assert out[0] == pytest.approx((1.6 - sep.min_m - sep.margin_m) / 2, abs=1e-6)
     assert bridge.nearby_stale == 0
-    # by the asked factor alone, the same reading is too old
+    # by the asked factor alone, the same reading is too old: the vehicle brakes where it is
     slow = Bridge(1, "udpout:127.0.0.1:9")
     slow.set_mission(replace(mission))
     slow.pos_m, slow.vel_m_s, slow.sim_time_s, slow.position_wall = bridge.pos_m, np.zeros(3), 10.0, 100.0
     slow.on_nearby(bridge.nearby, 100.0)
-    assert np.array_equal(slow.separated(np.array([5.0, 0.0, 10.0]), 108.0), [5.0, 0.0, 10.0])
+    assert np.array_equal(slow.separated(np.array([5.0, 0.0, 10.0]), 108.0), [0.0, 0.0, 10.0])
     assert slow.nearby_stale == 1
     bridge.close()
     slow.close()
