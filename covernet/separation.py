@@ -31,7 +31,7 @@ apart (the plan's, for one), the setpoint is the law's, so the plan's fixed poin
 Sliding along the faces does not get an agent past two vehicles closer together than it can
 pass between: it stops at the corner of its cell nearest its goal, and a crowd of such agents
 stalls for good (on the 1,461-agent mission, dozens of followers 5-20 m from their plan). The
-paper's authors resolve it with a right-hand rule; here an agent that the cell would keep from
+buffered-Voronoi paper resolves it with a right-hand rule; here an agent that the cell would keep from
 making ``BLOCKED_PROGRESS`` of its way (and whose goal is farther than the distance to keep)
 aims ``RIGHT_HAND_TURN_RAD`` to the right of its goal instead, projected onto the same cell.
 Every agent turns the same way, so two that meet head-on pass each other like traffic, and one
@@ -147,7 +147,7 @@ def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndar
     perpendicular on one of its faces or one of its vertices, so it is the nearest feasible
     point among those (a face per vehicle near: a few dozen candidates). Cyclic projection onto
     the faces, used before, stopped after its rounds in a crowd with one setpoint in ten still
-    outside the cell (by up to 77 m on random crowds). An empty cell (pairs already too close,
+    outside the cell (by up to 12.6 m on random crowds). An empty cell (pairs already too close,
     pushed in contrary directions) falls back to that cyclic projection, bounded.
     """
     normal = -away
