@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from covernet import geometry
-from covernet.law import STATE_NAMES, FollowerLaw
+from covernet.law import STATE_EMPTY, STATE_NAMES, STATE_OK, STATE_REGENERATED, Decision, FollowerLaw
 from covernet.separation import separate_one
 from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
@@ -40,8 +40,10 @@ LINK_TIMEOUT_S = 1.0
 #: vehicle leaves); one older than this (simulated seconds) is too old to carry forward and
 #: counts as a lost sensor.
 NEARBY_HOLD_S = 0.5
-#: Wall seconds a zone query waits for the sensor's answer (one is in flight at a time).
-SENSOR_QUERY_TIMEOUT_S = 2.0
+#: Simulated seconds a zone query waits for the sensor's answer (one is in flight at a time);
+#: at a slow pace a wall-clock timeout expired before a loaded sitl answered, and the query
+#: asked again (half of 371,810 queries of a 1,461-agent flight went unanswered).
+SENSOR_QUERY_TIMEOUT_S = 0.5
 #: The ground station gone this long (simulated seconds) counts as lost for the mission's
 #: ``on_gcs_loss`` policy (its liveliness token goes when its process or its link dies).
 GCS_LOSS_S = 1.0
@@ -62,7 +64,7 @@ USABLE = frozenset({"standby", "active", "hold", "gcs-lost"})
 
 @dataclass
 class SensorCache:
-    """The last zone answer: the zone it was asked for and the targets it returned."""
+    """A zone answer: the zone it was asked for, its margin, and the targets it returned."""
 
     zone: np.ndarray
     margin_m: float
@@ -77,8 +79,8 @@ class SensorCache:
 
     def covers(self, zone: np.ndarray, tol_m: float) -> bool:
         """Whether this answer still describes ``zone`` ``(n+1, n)``: inside the widened zone
-        it was asked for, or (for a regenerated answer, valid for one zone only) the same zone
-        within ``tol_m``."""
+        it was asked for, or (for a regenerated answer, whose targets are the lattice of one
+        zone) every vertex within ``tol_m`` of that zone's."""
         if self.regenerated or self.margin_m <= 0:
             return bool(np.abs(zone - self.zone).max() <= tol_m)
         if self.wide_frame is None:
@@ -86,6 +88,15 @@ class SensorCache:
         origin, inverse = self.wide_frame
         tail = (zone - origin) @ inverse.T
         return bool((tail >= 0).all() and (tail.sum(axis=1) <= 1).all())
+
+    def moved_to(self, zone: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A regenerated answer's targets carried to ``zone`` ``(n+1, n)``: each at the same
+        barycentric coordinates, so all stay strictly inside the zone (their intensities are
+        those the sensor smoothed for the zone it was asked for). ``(L, n)``, ``(L,)``."""
+        if geometry.frame_of(self.zone) is None or geometry.frame_of(zone) is None:
+            return self.points, self.intensity
+        coords = geometry.barycentric_in(self.points, self.zone)
+        return coords @ np.asarray(zone, dtype=float), self.intensity
 
 
 @dataclass
@@ -145,7 +156,9 @@ class Bridge:
         self.law: FollowerLaw | None = None
         self.neighbours: dict[int, AgentState] = {}
         self.neighbour_seen_wall: dict[int, float] = {}
+        #: the last widened answer, and the last regenerated one (for a zone without targets)
         self.sensor: SensorCache | None = None
+        self.regen: SensorCache | None = None
         self.nearby: Nearby | None = None
         self.nearby_wall = -math.inf
         self.separation_acts = 0
@@ -171,7 +184,7 @@ class Bridge:
         self.zone_count = 0
         self.zone_state = ""
         self.stats = BridgeStats()
-        self._last_inputs: tuple[np.ndarray, SensorCache | None] | None = None
+        self._last_inputs: tuple[np.ndarray, SensorCache | None, SensorCache | None] | None = None
         self._latency_ms: float | None = None
         self._reaction_ms = 0.0
 
@@ -201,7 +214,7 @@ class Bridge:
             log.info(
                 "agent %d: mission %s v%d (%s)", self.agent_id, mission.fleet, mission.version, spec.role
             )
-            self.sensor = None
+            self.sensor = self.regen = None
             self.neighbours = {j: s for j, s in self.neighbours.items() if j in spec.in_neighbours}
             if spec.role == "follower":
                 self.law = FollowerLaw(mission.dim, mission.epsilon, "osqp")
@@ -326,11 +339,22 @@ class Bridge:
         return self.status == "gcs-lost" or (self.status == "hold" and self.mission.phase == "hold")
 
     def on_sensor(self, query: ZoneQuery, answer: ZoneTargets) -> None:
+        """Take the sensor's answer to ``query``. A regenerated answer to a widened query also
+        says that the widened zone holds no target: that is kept as an empty answer for it, so
+        the follower does not ask again while its zone stays inside."""
         dim = self.mission.dim if self.mission else 2
-        self.sensor = SensorCache(
-            query.zone, query.margin_m, answer.positions[:, :dim], answer.intensity, answer.regenerated
-        )
+        points, intensity = answer.positions[:, :dim], answer.intensity
+        if answer.regenerated:
+            self.regen = SensorCache(query.zone, 0.0, points, intensity, True)
+            if query.margin_m > 0:
+                self.sensor = SensorCache(query.zone, query.margin_m, np.zeros((0, dim)), np.zeros(0), False)
+        else:
+            self.sensor = SensorCache(query.zone, query.margin_m, points, intensity, False)
         self.query_pending_since = None
+
+    def query_timeout_wall_s(self) -> float:
+        """Wall seconds a zone query may wait for its answer at the simulation's pace."""
+        return SENSOR_QUERY_TIMEOUT_S / self.pace.rate()
 
     # -------------------------------------------------------------------------------- tick
 
@@ -428,43 +452,29 @@ class Bridge:
             return self.setpoint, None
         nbr = np.array([self.neighbours[j].pos_m for j in self.in_neighbours])
         last = self._last_inputs
-        if last is not None and last[1] is self.sensor and np.abs(nbr - last[0]).max() <= REUSE_TOL_M:
+        if (
+            last is not None
+            and last[1] is self.sensor
+            and last[2] is self.regen
+            and np.abs(nbr - last[0]).max() <= REUSE_TOL_M
+        ):
             # the same inputs (to the vehicles' noise floor) give the same decision: reuse it
             self.status, self.reason = "active", ""
             self._stamp(now_wall)
             return self.setpoint, None
-        dim = mission.dim
-        zone = nbr[:, :dim]
-        query = None
-        points = np.zeros((0, dim))
-        intensity = np.zeros(0)
-        diameter = float(np.ptp(zone, axis=0).max())
-        tol = max(0.02, 0.002 * diameter)
-        cache = self.sensor
-        if cache is not None and cache.covers(zone, tol):
-            points, intensity = cache.points, cache.intensity
-        else:
-            query = ZoneQuery(zone, mission.sensor_margin_m)
-            if cache is not None:
-                # meanwhile the last answer's targets that lie in this zone, a regenerated
-                # answer's too: a zone that moves a little every tick never matched its answer
-                # again, and the follower kept its last weights (at 1,461 agents, most of them)
-                points, intensity = cache.points, cache.intensity
-        decision = self.law.decide(nbr, points, intensity, None, self.pos_m)
-        if decision.state == 3 and query is None:  # STATE_EMPTY: no target inside; ask for this zone exactly
-            query = ZoneQuery(zone, 0.0)
+        zone = nbr[:, : mission.dim]
+        decision, query = self._decide_zone(nbr, zone)
         self.stats.decisions += 1
         self.status, self.reason = "active", ""
         self.weights = {j: float(w) for j, w in zip(self.in_neighbours, decision.weights, strict=True)}
         self.zone_count = decision.zone_count
-        self.zone_state = STATE_NAMES.get(decision.state, str(decision.state))
         self.setpoint = decision.setpoint
-        self._last_inputs = (nbr, self.sensor) if query is None else None
+        self._last_inputs = (nbr, self.sensor, self.regen) if query is None else None
         self._stamp(now_wall)
         if (
             query is not None
             and self.query_pending_since is not None
-            and now_wall - self.query_pending_since < SENSOR_QUERY_TIMEOUT_S
+            and now_wall - self.query_pending_since < self.query_timeout_wall_s()
         ):
             # one query in flight at a time, until answered or timed out: a slow fleet's sitl
             # answers later than a fixed half second, and asking again then doubled its load
@@ -473,6 +483,40 @@ class Bridge:
             self.query_pending_since = now_wall
             self.stats.queries += 1
         return self.setpoint, query
+
+    def _decide_zone(self, nbr: np.ndarray, zone: np.ndarray) -> tuple[Decision, ZoneQuery | None]:
+        """The law's decision on the targets known in ``zone`` ``(n+1, n)``, and the query to
+        send for a better answer (or None).
+
+        The widened answer's targets serve while the zone stays inside the region it covered
+        (a new query goes out when it leaves, and the old targets serve meanwhile). A zone
+        that holds none of them takes the last regenerated answer carried onto it (its lattice
+        at the same barycentric coordinates), and asks for a new one once a vertex has moved
+        ``sensor_margin_m`` (as far as a widened answer serves)."""
+        mission = self.mission
+        dim = mission.dim
+        real, regen = self.sensor, self.regen
+        tol = max(0.02, 0.002 * float(np.ptp(zone, axis=0).max()))
+        query = None
+        if real is None or not real.covers(zone, tol):
+            query = ZoneQuery(zone, mission.sensor_margin_m)
+        points, intensity = (
+            (real.points, real.intensity) if real is not None else (np.zeros((0, dim)), np.zeros(0))
+        )
+        decision = self.law.decide(nbr, points, intensity, None, self.pos_m)
+        state = decision.state
+        if state == STATE_EMPTY and regen is not None:
+            decision = self.law.decide(nbr, *regen.moved_to(zone), None, self.pos_m)
+            if decision.state == STATE_OK:
+                state = STATE_REGENERATED
+        if (
+            state in (STATE_EMPTY, STATE_REGENERATED)
+            and query is None
+            and (regen is None or not regen.covers(zone, max(tol, mission.sensor_margin_m)))
+        ):
+            query = ZoneQuery(zone, 0.0)  # no target inside: the sensor regenerates this zone's
+        self.zone_state = STATE_NAMES.get(state, str(state))
+        return decision, query
 
     def _stamp(self, now_wall: float) -> None:
         """Note the ages of the newest neighbour state this decision used: since it was

@@ -23,7 +23,7 @@ import time
 
 import zenoh
 
-from agent_bridge.bridge import SENSOR_QUERY_TIMEOUT_S, Bridge
+from agent_bridge.bridge import Bridge
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.simpace import WINDOW_S, level_scale, pace_level
@@ -347,7 +347,7 @@ class BridgeHost:
                 keys.world_targets(self.mission.fleet),
                 zenoh.handlers.FifoChannel(4),
                 payload=query.encode(),
-                timeout=SENSOR_QUERY_TIMEOUT_S,
+                timeout=b.query_timeout_wall_s(),
             )
             self._queries.append((b.agent_id, query, replies))
 

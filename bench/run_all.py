@@ -344,6 +344,17 @@ def md_large(doc: dict) -> list[str]:
             if "agents" in r
         )
         + ".",
+        "",
+        "Zone queries to the sitl's target sensor / follower decisions (a query goes out when the zone leaves "
+        "the region the last answer covered): "
+        + "; ".join(
+            f"{r['agents']:,} agents {r['bridges'].get('sensor_queries', 0):,} / {r['bridges'].get('decisions', 0):,}"
+            f" ({_share(r['bridges'].get('sensor_queries', 0), r['bridges'].get('decisions'))}), "
+            f"{(r.get('sitl') or {}).get('sensor_answers', 0):,} answered"
+            for r in sorted(doc.values(), key=lambda r: r["layers"])
+            if "agents" in r
+        )
+        + ".",
     ]
     recorded = [r for r in sorted(doc.values(), key=lambda r: r["layers"]) if r.get("recorder")]
     if recorded:
@@ -354,6 +365,10 @@ def md_large(doc: dict) -> list[str]:
             + ". `gcs log summary` of the log finds the convergence time and closest approach as the gcs saw them.",
         ]
     return lines
+
+
+def _share(part: float, whole: float | None) -> str:
+    return f"{100.0 * part / whole:.0f} %" if whole else "–"
 
 
 def _md_recorded(r: dict) -> str:

@@ -137,6 +137,44 @@ def frame_of(simplex: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return simplex[0], np.linalg.inv(edges.T)
 
 
+def widen_simplex(simplex: np.ndarray, margin_m: float, reach: float = 3.0) -> np.ndarray:
+    """The simplex with every face moved ``margin_m`` outwards: its homothety about the
+    incentre by ``1 + margin_m / inradius`` (all faces of a simplex offset alike are its
+    homothety about the incentre), so every point within ``margin_m`` of the simplex lies in it.
+
+    A sliver's offset would reach far past its sharp vertices; the ratio is capped so that no
+    vertex moves more than ``reach * margin_m`` (the faces then move less than ``margin_m``).
+    A degenerate simplex gets every vertex moved ``margin_m`` away from the vertex mean.
+
+    Args:
+        simplex: ``(n+1, n)`` vertices, metres.
+        margin_m: the offset, metres (>= 0).
+        reach: the cap on a vertex's move, in units of ``margin_m``.
+
+    Returns:
+        ``(n+1, n)`` vertices of a simplex that contains ``simplex``.
+    """
+    simplex = np.asarray(simplex, dtype=float)
+    if margin_m <= 0:
+        return simplex
+    frame = frame_of(simplex)
+    if frame is None:
+        centre = simplex.mean(axis=0)
+        out = simplex - centre
+        norm = np.linalg.norm(out, axis=1, keepdims=True)
+        return centre + out * (1.0 + margin_m / np.where(norm > 0, norm, 1.0))
+    _, inverse = frame
+    # |grad lambda_i| = 1 / (height of vertex i over its face): the incentre weights
+    grads = np.vstack([-inverse.sum(axis=0), inverse])
+    g = np.linalg.norm(grads, axis=1)
+    centre = (g[:, None] * simplex).sum(axis=0) / g.sum()
+    spokes = simplex - centre
+    ratio = margin_m * g.sum()  # margin / inradius
+    longest = float(np.linalg.norm(spokes, axis=1).max())
+    ratio = min(ratio, reach * margin_m / longest)
+    return simplex + ratio * spokes
+
+
 def barycentric_in(points: np.ndarray, simplex: np.ndarray) -> np.ndarray:
     """Barycentric coordinates of ``(P, n)`` points in one ``(n+1, n)`` simplex: ``(P, n+1)``."""
     origin, inverse, ok = simplex_frames(np.asarray(simplex, dtype=float)[None])

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from covernet import geometry
 from covernet.separation import SeparationParams
 from fleet.errors import FleetError
 
@@ -133,14 +134,9 @@ class ZoneQuery:
         return ZoneQuery(zone, margin)
 
     def widened(self) -> np.ndarray:
-        """The zone with every vertex moved ``margin_m`` away from the vertex mean."""
-        zone = np.asarray(self.zone, float)
-        if self.margin_m <= 0:
-            return zone
-        centre = zone.mean(axis=0)
-        out = zone - centre
-        norm = np.linalg.norm(out, axis=1, keepdims=True)
-        return centre + out * (1.0 + self.margin_m / np.where(norm > 0, norm, 1.0))
+        """The region a sensor answers: the zone with every face moved ``margin_m`` outwards
+        (a sliver's sharp vertices capped, see :func:`covernet.geometry.widen_simplex`)."""
+        return geometry.widen_simplex(self.zone, self.margin_m)
 
 
 @dataclass(frozen=True)

@@ -536,6 +536,7 @@ def _stats_files(work: Path, n: int) -> dict:
             "latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
             "reaction_ms_p50": round(float(np.percentile(react, 50)), 3) if len(react) else None,
             "reaction_ms_p99": round(float(np.percentile(react, 99)), 3) if len(react) else None,
+            "decisions": sum(b["decisions"] for b in bridges),
             "sensor_queries": sum(b["queries"] for b in bridges),
             "stale_holds": sum(b["stale_events"] for b in bridges),
             "separation_acts": sum(b.get("separation_acts", 0) for b in bridges),

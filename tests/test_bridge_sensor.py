@@ -39,19 +39,49 @@ def _neighbours_at(bridge: Bridge, corners: np.ndarray, wall: float) -> None:
 TRIANGLE = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
 
 
-def test_a_regenerated_answer_serves_a_zone_that_moved_until_the_next_answer(follower: Bridge) -> None:
+def test_a_regenerated_answer_is_carried_onto_a_zone_that_moved(follower: Bridge) -> None:
     _neighbours_at(follower, TRIANGLE, WALL)
     _, query = follower.decide(WALL)
-    assert query is not None  # no answer yet: it asks
+    assert query is not None and query.margin_m > 0  # no answer yet: it asks, widened
     stand_ins = np.array([[2.0, 2.0, 0.0], [3.0, 1.0, 0.0], [1.0, 3.0, 0.0]])
     follower.on_sensor(query, ZoneTargets(stand_ins, np.ones(3), regenerated=True))
-    # the zone moves by 0.3 m: the regenerated answer no longer describes it exactly ...
+    # the zone moves by 0.3 m: the stand-ins move with it (same barycentric coordinates), and
+    # the widened zone is known to hold no target, so it does not ask again
     _neighbours_at(follower, TRIANGLE + 0.3, WALL + 0.05)
     setpoint, query = follower.decide(WALL + 0.05)
-    assert query is not None and np.allclose(query.zone, TRIANGLE + 0.3)  # ... so it asks again,
-    assert follower.zone_state == "ok" and follower.zone_count == 3  # and decides on it meanwhile
-    # (before, it kept its last weights: a zone that moved every tick never matched again)
-    assert np.allclose(setpoint[:2], [2.0, 2.0], atol=1e-6)  # the stand-ins' centroid
+    assert query is None
+    assert follower.zone_state == "regenerated" and follower.zone_count == 3
+    assert np.allclose(setpoint[:2], [2.3, 2.3], atol=1e-6)  # the carried stand-ins' centroid
+    # a vertex moves farther than the sensor margin: it asks for this zone exactly, and decides
+    # on the carried stand-ins meanwhile
+    moved = TRIANGLE + np.array([[0.0, 0.0], [follower.mission.sensor_margin_m + 0.5, 0.0], [0.0, 0.0]])
+    _neighbours_at(follower, moved, WALL + 0.1)
+    setpoint, query = follower.decide(WALL + 0.1)
+    assert query is not None and query.margin_m == 0 and np.allclose(query.zone, moved)
+    assert follower.zone_state == "regenerated"
+
+
+def test_a_zone_with_targets_only_in_the_margin_asks_for_its_regeneration(follower: Bridge) -> None:
+    _neighbours_at(follower, TRIANGLE, WALL)
+    _, query = follower.decide(WALL)
+    outside = np.array([[11.0, 11.0, 0.0], [-1.0, 4.0, 0.0]])  # in the widened zone, not the zone
+    follower.on_sensor(query, ZoneTargets(outside, np.ones(2)))
+    _neighbours_at(follower, TRIANGLE + 0.1, WALL + 0.05)
+    _, query = follower.decide(WALL + 0.05)
+    assert follower.zone_state == "empty"  # nothing inside yet: it keeps its weights
+    assert query is not None and query.margin_m == 0
+    follower.on_sensor(query, ZoneTargets(np.array([[3.0, 3.0, 0.0]]), np.ones(1), regenerated=True))
+    _neighbours_at(follower, TRIANGLE + 0.2, WALL + 0.1)
+    setpoint, query = follower.decide(WALL + 0.1)
+    # the widened answer still covers the zone and the regenerated one serves it: no query
+    assert query is None and follower.zone_state == "regenerated"
+    assert np.allclose(setpoint[:2], [3.1, 3.1], atol=1e-6)
+
+
+def test_the_query_timeout_is_simulated_time(follower: Bridge) -> None:
+    assert follower.query_timeout_wall_s() == pytest.approx(SENSOR_QUERY_TIMEOUT_S)
+    follower.pace.asked = 0.05  # a fleet asked to run at 1/20 real time waits 20 times longer
+    assert follower.query_timeout_wall_s() == pytest.approx(SENSOR_QUERY_TIMEOUT_S / 0.05)
 
 
 def test_one_zone_query_in_flight_until_answered_or_timed_out(follower: Bridge) -> None:
@@ -59,11 +89,11 @@ def test_one_zone_query_in_flight_until_answered_or_timed_out(follower: Bridge) 
     assert follower.decide(WALL)[1] is not None
     # the zone keeps moving, the answer is late (a slow fleet's sitl): no second question
     for k in range(1, 10):
-        wall = WALL + k * 0.15
+        wall = WALL + k * 0.05
         _neighbours_at(follower, TRIANGLE + 0.5 * k, wall)
         assert follower.decide(wall)[1] is None
     # past the query's own timeout it asks again
-    wall = WALL + SENSOR_QUERY_TIMEOUT_S + 0.01
+    wall = WALL + follower.query_timeout_wall_s() + 0.01
     _neighbours_at(follower, TRIANGLE + 6.0, wall)
     query = follower.decide(wall)[1]
     assert isinstance(query, ZoneQuery)

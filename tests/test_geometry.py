@@ -271,3 +271,33 @@ def test_one_zone_in_a_large_world_from_the_strip_matches_every_target_tested(
         np.testing.assert_array_equal(a.index, b.index)
         np.testing.assert_array_equal(a.owner, b.owner)
         np.testing.assert_allclose(a.coords, b.coords, atol=1e-12)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_widen_simplex_moves_every_face_by_the_margin(dim: int) -> None:
+    rng = np.random.default_rng(7)
+    margin_m = 2.0
+    for simplex in _random_simplices(rng, 200, dim):
+        wide = geometry.widen_simplex(simplex, margin_m)
+        _, inverse = geometry.frame_of(simplex)
+        grads = np.vstack([-inverse.sum(axis=0), inverse])
+        g = np.linalg.norm(grads, axis=1)
+        inradius = 1.0 / g.sum()
+        spokes = np.linalg.norm(simplex - (g[:, None] * simplex).sum(0) / g.sum(), axis=1)
+        # each vertex's barycentric coordinate in the widened simplex, over a face's height
+        # there, is the distance kept beyond the original faces: margin_m unless capped
+        expected = min(margin_m, 3.0 * margin_m * inradius / spokes.max())
+        coords = geometry.barycentric_in(simplex, wide)
+        _, inv_wide = geometry.frame_of(wide)
+        g_wide = np.linalg.norm(np.vstack([-inv_wide.sum(axis=0), inv_wide]), axis=1)
+        gap_m = (coords / g_wide).min(axis=0)  # each original face's distance to its widened one
+        assert np.allclose(gap_m[gap_m > 1e-9], expected, rtol=1e-6)
+        assert (coords >= -1e-12).all()  # the widened simplex contains the original
+
+
+def test_widen_simplex_caps_a_slivers_sharp_vertices() -> None:
+    sliver = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 1.0]])
+    wide = geometry.widen_simplex(sliver, 5.0)
+    assert np.linalg.norm(wide - sliver, axis=1).max() == pytest.approx(15.0)
+    assert (geometry.barycentric_in(sliver, wide) >= -1e-12).all()
+    assert np.array_equal(geometry.widen_simplex(sliver, 0.0), sliver)
