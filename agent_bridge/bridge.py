@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from covernet import geometry
 from covernet.law import STATE_EMPTY, STATE_NAMES, STATE_OK, STATE_REGENERATED, Decision, FollowerLaw
-from covernet.separation import separate_one
+from covernet.separation import limit_speed, separate_one
 from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.mavconn import MavConnection
@@ -303,12 +303,12 @@ class Bridge:
         is (its carried-forward position, at the setpoint's altitude) until a new one comes."""
         mission = self.mission
         reading = self.nearby
-        if mission is None or mission.separation is None or reading is None or self.pos_m is None:
+        if mission is None or mission.separation is None or self.pos_m is None:
             return setpoint
-        if len(reading.pos_m) == 0:
+        if reading is None or len(reading.pos_m) == 0:
             # the sensor publishes while someone is near and once empty when the last one
             # leaves: an empty reading stays true however old it is
-            return setpoint
+            return setpoint if self._holding() else limit_speed(setpoint, self.pos_m, mission.separation)
         now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * self.pace.rate()
         age_s = now_sim_s - reading.sim_time_s
         own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)

@@ -65,6 +65,11 @@ class SeparationParams:
         towards the other (sensing age, control tick, link and autopilot latency).
     brake_m_s2: the deceleration the vehicle can count on (the autopilot's limit).
     sense_m: the proximity sensor's range (vehicles farther away are not reported).
+    max_speed_m_s: a cap on the speed a setpoint asks for, m/s (0: none). The cell cannot stop
+        a vehicle that first sees another ``sense_m`` away while closing faster than it can
+        brake within its half of the gap; :func:`range_speed_m_s` is the speed that can
+        (3.5 m/s for an 8 m range), and the cap keeps every setpoint within the braking
+        distance ``max_speed_m_s**2 / (2 * brake_m_s2)`` of the vehicle.
     """
 
     min_m: float = 1.0
@@ -72,12 +77,39 @@ class SeparationParams:
     horizon_s: float = 0.3
     brake_m_s2: float = 2.5
     sense_m: float = 8.0
+    max_speed_m_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.min_m > 0 and self.margin_m >= 0 and self.horizon_s >= 0 and self.brake_m_s2 > 0):
             raise ValueError("separation: min_m and brake_m_s2 must be > 0, margin_m and horizon_s >= 0")
         if self.sense_m <= self.min_m + self.margin_m:
             raise ValueError("separation: sense_m must exceed min_m + margin_m")
+        if self.max_speed_m_s < 0:
+            raise ValueError("separation: max_speed_m_s must be >= 0 (0: no cap)")
+
+
+def range_speed_m_s(params: SeparationParams) -> float:
+    """The speed from which a vehicle stops within its half of the sensor's range beyond the
+    distance kept: ``horizon_s * v + v**2 / (2 * brake_m_s2) = (sense_m - min_m - margin_m) / 2``,
+    m/s."""
+    a, h = params.brake_m_s2, params.horizon_s
+    room = (params.sense_m - params.min_m - params.margin_m) / 2.0
+    return a * (-h + math.sqrt(h * h + 2.0 * room / a))
+
+
+def limit_speed(setpoint_m: np.ndarray, pos_m: np.ndarray, params: SeparationParams) -> np.ndarray:
+    """``setpoint_m`` ``(3,)`` moved towards ``pos_m`` ``(3,)`` so that it lies within the
+    horizontal braking distance of ``params.max_speed_m_s`` (an autopilot that shapes its
+    target at ``brake_m_s2`` then flies towards it no faster); unchanged without a cap."""
+    out = np.array(setpoint_m, dtype=float)
+    if params.max_speed_m_s <= 0:
+        return out
+    reach_m = params.max_speed_m_s**2 / (2.0 * params.brake_m_s2)
+    step = out[:2] - pos_m[:2]
+    length = float(np.hypot(*step))
+    if length > reach_m:
+        out[:2] = pos_m[:2] + step * (reach_m / length)
+    return out
 
 
 def separate_one(
@@ -103,7 +135,7 @@ def separate_one(
     Returns:
         ``(3,)`` the setpoint to send (the law's when nobody is near); altitude unchanged.
     """
-    out = np.array(setpoint_m, dtype=float)
+    out = np.array(setpoint_m, dtype=float) if holding else limit_speed(setpoint_m, pos_m, params)
     if len(others_pos_m) == 0:
         return out
     rel = pos_m[None, :2] - np.asarray(others_pos_m, dtype=float)[:, :2]
@@ -193,6 +225,10 @@ def separate_fleet(
         ``(N, 3)`` setpoints.
     """
     out = np.array(setpoints_m, dtype=float)
+    if params.max_speed_m_s > 0:
+        out = np.array([limit_speed(sp, p, params) for sp, p in zip(out, pos_m, strict=True)]).reshape(
+            out.shape
+        )
     tree = cKDTree(pos_m[:, :2])
     pairs = tree.query_pairs(params.sense_m, output_type="ndarray")
     if len(pairs) == 0:

@@ -353,6 +353,10 @@ def _choice(doc: dict, name: str, allowed: tuple[str, ...], default: str) -> str
     return value
 
 
+#: a field a sender does not know yet takes its default (a mission from an older gcs)
+_DEFAULT_SEPARATION = asdict(SeparationParams())
+
+
 def _separation(raw: Any) -> SeparationParams | None:
     if raw is None:
         return None
@@ -360,7 +364,9 @@ def _separation(raw: Any) -> SeparationParams | None:
         raise CodecError("separation: not a table")
     names = [f.name for f in fields(SeparationParams)]
     try:
-        return SeparationParams(**{k: _number(raw, k, limit=1000.0) for k in names})
+        return SeparationParams(
+            **{k: _number(raw, k, _DEFAULT_SEPARATION.get(k), limit=1000.0) for k in names}
+        )
     except ValueError as exc:
         raise CodecError(str(exc)) from None
 

@@ -390,6 +390,7 @@ def _separation(t: _Table) -> SeparationParams | None:
         "horizon_s": t.get("horizon_s", d.horizon_s, "float"),
         "brake_m_s2": t.positive("brake_m_s2", d.brake_m_s2),
         "sense_m": t.positive("sense_m", d.sense_m),
+        "max_speed_m_s": t.get("max_speed_m_s", d.max_speed_m_s, "float"),
     }
     t.finish()
     try:

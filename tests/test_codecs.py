@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -59,6 +60,12 @@ def test_round_trips() -> None:
     m = mission_for(load(), 3, "coverage")
     assert m.separation == SeparationParams()
     assert Mission.decode(m.encode()) == m
+    capped = replace(m, separation=SeparationParams(max_speed_m_s=3.5))
+    assert Mission.decode(capped.encode()).separation.max_speed_m_s == 3.5
+    # a mission from a gcs that does not know the cap yet flies without one
+    doc = json.loads(m.encode())
+    del doc["separation"]["max_speed_m_s"]
+    assert Mission.decode(json.dumps(doc).encode()).separation == SeparationParams()
 
 
 def test_the_gcs_loss_policy_travels_with_the_mission_and_a_bad_one_is_refused() -> None:

@@ -8,7 +8,7 @@ from support import REPO
 
 from covernet import metrics
 from covernet.planning import plan
-from covernet.separation import SeparationParams, separate_fleet, separate_one
+from covernet.separation import SeparationParams, range_speed_m_s, separate_fleet, separate_one
 from covernet.simulate import simulate
 from covernet.targets import Targets
 from fleet.fleetfile import builtin_for, load
@@ -298,3 +298,32 @@ def test_a_hold_point_is_only_pushed_away_from_a_vehicle_too_close() -> None:
     assert np.array_equal(bridge.separated(bridge.hold_setpoint, now_wall=100.0), bridge.hold_setpoint)
     bridge.nearby = Nearby(6, 10.0, np.array([[0.8, 0, 10]]), np.zeros((1, 3)))
     assert bridge.separated(bridge.hold_setpoint, now_wall=100.0)[0] == pytest.approx(-0.2)
+
+
+def test_the_speed_cap_keeps_a_setpoint_within_its_braking_distance() -> None:
+    params = SeparationParams(max_speed_m_s=3.5)
+    pos = np.array([0.0, 0.0, 10.0])
+    far = np.array([30.0, 40.0, 12.0])
+    capped = separate_one(far, pos, np.zeros(3), np.zeros((0, 3)), params)
+    reach_m = 3.5**2 / (2 * params.brake_m_s2)
+    assert np.hypot(*capped[:2]) == pytest.approx(reach_m)
+    assert np.allclose(capped[:2] / reach_m, [0.6, 0.8]) and capped[2] == 12.0  # same way, same altitude
+    near = np.array([1.0, 1.0, 10.0])
+    assert np.array_equal(separate_one(near, pos, np.zeros(3), np.zeros((0, 3)), params), near)
+    # no cap by default, and none on a hold point
+    assert np.array_equal(separate_one(far, pos, np.zeros(3), np.zeros((0, 3)), SeparationParams()), far)
+    assert np.array_equal(separate_one(far, pos, np.zeros(3), np.zeros((0, 3)), params, holding=True), far)
+    # the dry run caps every vehicle, near anyone or not
+    fleet = separate_fleet(
+        np.array([far, far]), np.array([pos, pos + np.array([100.0, 0.0, 0.0])]), np.zeros((2, 3)), params
+    )
+    assert np.hypot(*(fleet[1, :2] - [100.0, 0.0])) == pytest.approx(reach_m)
+
+
+def test_the_range_speed_stops_a_vehicle_within_its_half_of_the_range() -> None:
+    params = SeparationParams(min_m=1.0, margin_m=0.0, horizon_s=0.3, brake_m_s2=2.5, sense_m=8.0)
+    v = range_speed_m_s(params)
+    assert v == pytest.approx(3.5)
+    assert params.horizon_s * v + v**2 / (2 * params.brake_m_s2) == pytest.approx((8.0 - 1.0) / 2)
+    with pytest.raises(ValueError, match="max_speed_m_s"):
+        SeparationParams(max_speed_m_s=-1.0)
