@@ -72,10 +72,17 @@ class SensorCache:
     intensity: np.ndarray
     regenerated: bool
     wide_frame: tuple[np.ndarray, np.ndarray] | None = None
+    #: a regenerated answer's targets in barycentric coordinates of its zone ``(L, n+1)``
+    lattice: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not self.regenerated and self.margin_m > 0:
             self.wide_frame = geometry.frame_of(ZoneQuery(self.zone, self.margin_m).widened())
+        frame = geometry.frame_of(self.zone) if self.regenerated else None
+        if frame is not None:
+            origin, inverse = frame
+            tail = (self.points - origin) @ inverse.T
+            self.lattice = np.column_stack([1.0 - tail.sum(axis=1), tail])
 
     def covers(self, zone: np.ndarray, tol_m: float) -> bool:
         """Whether this answer still describes ``zone`` ``(n+1, n)``: inside the widened zone
@@ -93,10 +100,9 @@ class SensorCache:
         """A regenerated answer's targets carried to ``zone`` ``(n+1, n)``: each at the same
         barycentric coordinates, so all stay strictly inside the zone (their intensities are
         those the sensor smoothed for the zone it was asked for). ``(L, n)``, ``(L,)``."""
-        if geometry.frame_of(self.zone) is None or geometry.frame_of(zone) is None:
+        if self.lattice is None:
             return self.points, self.intensity
-        coords = geometry.barycentric_in(self.points, self.zone)
-        return coords @ np.asarray(zone, dtype=float), self.intensity
+        return self.lattice @ np.asarray(zone, dtype=float), self.intensity
 
 
 @dataclass
