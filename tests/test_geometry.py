@@ -291,7 +291,7 @@ def test_widen_simplex_moves_every_face_by_the_margin(dim: int) -> None:
         _, inv_wide = geometry.frame_of(wide)
         g_wide = np.linalg.norm(np.vstack([-inv_wide.sum(axis=0), inv_wide]), axis=1)
         gap_m = (coords / g_wide).min(axis=0)  # each original face's distance to its widened one
-        assert np.allclose(gap_m[gap_m > 1e-9], expected, rtol=1e-6)
+        assert np.allclose(gap_m, expected, rtol=1e-6)
         assert (coords >= -1e-12).all()  # the widened simplex contains the original
 
 
