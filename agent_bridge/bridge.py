@@ -8,6 +8,7 @@ states, and the targets its sensor reports inside its zone.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -16,9 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from covernet import geometry
+from covernet import geometry, placement
 from covernet.law import STATE_EMPTY, STATE_NAMES, STATE_OK, STATE_REGENERATED, Decision, FollowerLaw
-from covernet.separation import limit_speed, separate_one
+from covernet.separation import clearance_of, limit_speed, separate_one
 from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.mavconn import MavConnection
@@ -126,6 +127,18 @@ class BridgeStats:
     reaction_ms: list[float] = field(default_factory=list)
 
 
+@functools.lru_cache(maxsize=4)
+def _ranks_of(fleet: str, version: int, in_neighbours: tuple) -> dict[int, tuple[int, int]]:
+    return placement.ranks_from_in_neighbours(dict(in_neighbours))
+
+
+def mission_ranks(mission: Mission) -> dict[int, tuple[int, int]]:
+    """Every agent's (layer, id) rank in a mission, computed once per mission version (the
+    bridges of a process share it)."""
+    nbrs = tuple((a, spec.in_neighbours) for a, spec in sorted(mission.agents.items()))
+    return _ranks_of(mission.fleet, mission.version, nbrs)
+
+
 def stopping_point(pos_m: np.ndarray, vel_m_s: np.ndarray, decel_m_s2: float) -> np.ndarray:
     """Where a vehicle at ``pos_m`` ``(3,)`` moving at ``vel_m_s`` ``(3,)`` comes to rest
     braking horizontally at ``decel_m_s2`` (a target there is reached without turning back);
@@ -160,6 +173,9 @@ class Bridge:
         self.mission: Mission | None = None
         self.spec: AgentSpec | None = None
         self.law: FollowerLaw | None = None
+        #: every agent's (layer, id) rank in the mission, and what the placement keeps clear of
+        self.rank: dict[int, tuple[int, int]] = {}
+        self.clearance: placement.Clearance | None = None
         self.neighbours: dict[int, AgentState] = {}
         self.neighbour_seen_wall: dict[int, float] = {}
         #: the last widened answer, and the last regenerated one (for a zone without targets)
@@ -190,7 +206,7 @@ class Bridge:
         self.zone_count = 0
         self.zone_state = ""
         self.stats = BridgeStats()
-        self._last_inputs: tuple[np.ndarray, SensorCache | None, SensorCache | None] | None = None
+        self._last_inputs: tuple | None = None
         self._latency_ms: float | None = None
         self._reaction_ms = 0.0
 
@@ -223,7 +239,16 @@ class Bridge:
             self.sensor = self.regen = None
             self.neighbours = {j: s for j, s in self.neighbours.items() if j in spec.in_neighbours}
             if spec.role == "follower":
-                self.law = FollowerLaw(mission.dim, mission.epsilon, "osqp")
+                clear = None if mission.separation is None else clearance_of(mission.separation)
+                self.clearance = clear
+                self.law = FollowerLaw(
+                    mission.dim,
+                    mission.epsilon,
+                    "osqp",
+                    mission.centroid,
+                    None if clear is None else clear.clear_m,
+                )
+                self.rank = mission_ranks(mission)
         if entering_hold:
             self.hold_setpoint = (
                 self.setpoint.copy()
@@ -335,7 +360,9 @@ class Bridge:
             log.info("agent %d: proximity readings again; covering", self.agent_id)
             self._nearby_was_stale = False
         others = reading.pos_m + reading.vel_m_s * max(age_s, 0.0)
-        out = separate_one(setpoint, pos_m, self.vel_m_s, others, mission.separation, self._holding())
+        out = separate_one(
+            setpoint, pos_m, self.vel_m_s, others, mission.separation, self._holding(), reading.vel_m_s
+        )
         if not np.array_equal(out, setpoint):
             self.separation_acts += 1
         return out
@@ -462,6 +489,7 @@ class Bridge:
             last is not None
             and last[1] is self.sensor
             and last[2] is self.regen
+            and last[3] is self._placement_input()
             and np.abs(nbr - last[0]).max() <= REUSE_TOL_M
         ):
             # the same inputs (to the vehicles' noise floor) give the same decision: reuse it
@@ -475,7 +503,7 @@ class Bridge:
         self.weights = {j: float(w) for j, w in zip(self.in_neighbours, decision.weights, strict=True)}
         self.zone_count = decision.zone_count
         self.setpoint = decision.setpoint
-        self._last_inputs = (nbr, self.sensor, self.regen) if query is None else None
+        self._last_inputs = (nbr, self.sensor, self.regen, self._placement_input()) if query is None else None
         self._stamp(now_wall)
         if (
             query is not None
@@ -509,10 +537,11 @@ class Bridge:
         points, intensity = (
             (real.points, real.intensity) if real is not None else (np.zeros((0, dim)), np.zeros(0))
         )
-        decision = self.law.decide(nbr, points, intensity, None, self.pos_m)
+        earlier = self._earlier_xy(nbr)
+        decision = self.law.decide(nbr, points, intensity, None, self.pos_m, earlier)
         state = decision.state
         if state == STATE_EMPTY and regen is not None:
-            decision = self.law.decide(nbr, *regen.moved_to(zone), None, self.pos_m)
+            decision = self.law.decide(nbr, *regen.moved_to(zone), None, self.pos_m, earlier)
             if decision.state == STATE_OK:
                 state = STATE_REGENERATED
         if (
@@ -523,6 +552,34 @@ class Bridge:
             query = ZoneQuery(zone, 0.0)  # no target inside: the sensor regenerates this zone's
         self.zone_state = STATE_NAMES.get(state, str(state))
         return decision, query
+
+    def _placement_input(self) -> Nearby | None:
+        """The proximity reading when the placement reads it (a new one makes a new decision)."""
+        reading = self.nearby
+        if self.clearance is None or reading is None or not len(reading.pos_m):
+            return None
+        return reading
+
+    def _earlier_xy(self, nbr: np.ndarray) -> np.ndarray | None:
+        """``(M, 2)`` where the agents ranked before this follower that it knows of will be in
+        ``placement.YIELD_LEAD_S`` (its in-neighbours, and those its proximity sensor reports
+        within the clearance's range), for the placement; None without a clearance."""
+        clear = self.clearance
+        if clear is None or self.pos_m is None:
+            return None
+        vel = np.array([self.neighbours[j].vel_m_s for j in self.in_neighbours])
+        parts = [placement.ahead(nbr[:, :2], vel[:, :2])]
+        reading = self.nearby
+        if reading is not None and reading.ids is not None and len(reading.ids):
+            me = self.rank.get(self.agent_id, (0, self.agent_id))
+            earlier = np.array(
+                [self.rank.get(int(j), (1 << 30, int(j))) < me for j in reading.ids], dtype=bool
+            )
+            near = np.hypot(*(reading.pos_m[:, :2] - self.pos_m[:2]).T) <= clear.sense_m
+            keep = earlier & near
+            if keep.any():
+                parts.append(placement.ahead(reading.pos_m[keep, :2], reading.vel_m_s[keep, :2]))
+        return np.vstack(parts)
 
     def _stamp(self, now_wall: float) -> None:
         """Note the ages of the newest neighbour state this decision used: since it was

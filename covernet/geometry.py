@@ -175,6 +175,24 @@ def widen_simplex(simplex: np.ndarray, margin_m: float, reach: float = 3.0) -> n
     return simplex + ratio * spokes
 
 
+#: With a lower bound of zero on the weights, a target still counts for a zone only this far
+#: inside it (in barycentric coordinate): strictly inside.
+STRICT_MIN = 1e-9
+
+
+def counted(coords: np.ndarray, epsilon: float) -> np.ndarray:
+    """Which targets count for a zone, from their barycentric coordinates ``(P, n+1)`` there:
+    those whose every coordinate is at least ``epsilon`` (and above zero), ``(P,)`` bool.
+
+    So a target on a zone's face, on its vertex (a parent's point that was a single target) or
+    within ``epsilon`` of a face counts for no zone: two zones never share a target, a zone's
+    centroid always lies where every weight is at least ``epsilon`` (the weight QP's feasible
+    set), and no follower plans on its in-neighbour's point. The planner, the dry run, the
+    bridges and the world sensor all use this rule.
+    """
+    return np.asarray(coords).min(axis=-1) >= max(float(epsilon), STRICT_MIN)
+
+
 def barycentric_in(points: np.ndarray, simplex: np.ndarray) -> np.ndarray:
     """Barycentric coordinates of ``(P, n)`` points in one ``(n+1, n)`` simplex: ``(P, n+1)``."""
     origin, inverse, ok = simplex_frames(np.asarray(simplex, dtype=float)[None])

@@ -2,11 +2,13 @@
 
 For one follower (:class:`FollowerLaw`, what a bridge runs, OSQP warm-started) and for a whole
 fleet at once (:class:`FleetLaw`, batched numpy, what the dry run runs). Both go: zone = simplex
-of the in-neighbours' actual positions -> targets in the zone -> their mass centroid (the
-regenerated targets' when the zone holds none) -> weights by the QP -> setpoint
-``sum_j w_j r_j``. A degenerate zone (coincident or collinear neighbours, as at take-off from a
-grid) keeps the follower's last weights (equal weights before the first decision), so the
-setpoint is always finite.
+of the in-neighbours' actual positions -> the targets that count for it
+(:func:`covernet.geometry.counted`) -> their mass centroid (the regenerated targets' when none
+counts) -> weights by the QP -> setpoint ``sum_j w_j r_j``; with a clearance, a setpoint too near
+an agent ranked before the follower is replaced by its placement (:mod:`covernet.placement`),
+exactly as the planner places it. A degenerate zone (coincident or collinear neighbours, as at
+take-off from a grid) keeps the follower's last weights (equal weights before the first
+decision), so the setpoint is always finite.
 """
 
 from __future__ import annotations
@@ -14,8 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from covernet import geometry
+from covernet import geometry, placement
 from covernet.network import Network
 from covernet.regeneration import Regenerator
 from covernet.weights import WeightQP, closed_form_single, closed_form_weights
@@ -44,6 +47,8 @@ class Decision:
         state: one of the ``STATE_*`` codes.
         centroid: ``(n,)`` the centroid the weights were fitted to (NaN if none).
         solver_ok: False when OSQP failed or disagreed with the closed form, which then stood in.
+        placement: a :mod:`covernet.placement` code: ``PLACED_CLEAR`` unless the setpoint was
+            moved clear of an agent ranked before the follower.
     """
 
     weights: np.ndarray
@@ -52,6 +57,7 @@ class Decision:
     state: int
     centroid: np.ndarray
     solver_ok: bool = True
+    placement: int = placement.PLACED_CLEAR
 
 
 class FollowerLaw:
@@ -63,11 +69,26 @@ class FollowerLaw:
         solver: ``"osqp"`` (warm-started QP, cross-checked by the closed form) or ``"closed"``.
             Either way, when the centroid's barycentric coordinates are all >= eps no constraint
             binds and they are the QP's optimum exactly; the solver runs only when one binds.
+        normalization: the centroid's form, ``"weighted"`` or ``"count"`` (the mission's, as
+            the plan's).
+        clear_m: keep the setpoint this far from the agents ranked before the follower (the
+            plan's clearance; None: no placement).
     """
 
-    def __init__(self, dim: int, epsilon: float, solver: str = "osqp") -> None:
+    def __init__(
+        self,
+        dim: int,
+        epsilon: float,
+        solver: str = "osqp",
+        normalization: str = "weighted",
+        clear_m: float | None = None,
+    ) -> None:
         if solver not in ("osqp", "closed"):
             raise ValueError("solver must be 'osqp' or 'closed'")
+        if normalization not in ("weighted", "count"):
+            raise ValueError("normalization must be 'weighted' or 'count'")
+        self.normalization = normalization
+        self.clear_m = clear_m if dim == 2 else None
         self.dim = dim
         self.epsilon = float(epsilon)
         self.solver = solver
@@ -83,6 +104,7 @@ class FollowerLaw:
         intensity: np.ndarray,
         regenerator: Regenerator | None = None,
         own_position: np.ndarray | None = None,
+        earlier_xy: np.ndarray | None = None,
     ) -> Decision:
         """Decide the setpoint.
 
@@ -96,6 +118,8 @@ class FollowerLaw:
                 empty zone keeps the last weights.
             own_position: ``(3,)`` the follower's position, held when a neighbour's position is
                 not finite (without it the last setpoint is held).
+            earlier_xy: ``(M, 2)`` the agents ranked before this follower that it knows of (its
+                in-neighbours and what its proximity sensor reports), for the placement.
         """
         neighbours = np.asarray(neighbours, dtype=float)
         zone = neighbours[:, : self.dim]
@@ -113,12 +137,12 @@ class FollowerLaw:
         origin, inverse = frame
         pts = np.asarray(points, dtype=float).reshape(-1, self.dim)
         tail = (pts - origin) @ inverse.T
-        tol = geometry.INSIDE_TOL
-        inside = (tail >= -tol).all(axis=1) & (tail.sum(axis=1) <= 1.0 + tol)
+        inside = geometry.counted(np.column_stack([1.0 - tail.sum(axis=1), tail]), self.epsilon)
         count = int(np.count_nonzero(inside))
         if count:
             t = np.asarray(intensity, dtype=float)[inside]
-            centroid = t @ pts[inside] / t.sum()
+            denom = t.sum() if self.normalization == "weighted" else float(count)
+            centroid = t @ pts[inside] / denom
             state = STATE_OK
         elif regenerator is not None:
             centroid = regenerator.centroids(zone[None])[0]
@@ -139,8 +163,18 @@ class FollowerLaw:
             self.qp_solves += 1
         else:
             w = closed_form_single(zone, centroid, self.epsilon, frame)
+        placed = placement.PLACED_CLEAR
+        if self.clear_m is not None and earlier_xy is not None and len(earlier_xy):
+            spot = w @ zone
+            others = np.asarray(earlier_xy, dtype=float).reshape(-1, 2)
+            if (((others - spot) ** 2).sum(axis=1) < self.clear_m**2).any():
+                where = placement.place(centroid, zone, self.epsilon, others, self.clear_m)
+                placed = where.state
+                tail = inverse @ (where.point - origin)
+                w = np.clip(np.concatenate([[1.0 - tail.sum()], tail]), self.epsilon, None)
+                w /= w.sum()
         self.weights = w
-        return self._remember(Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok))
+        return self._remember(Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok, placed))
 
     def _remember(self, decision: Decision) -> Decision:
         self.setpoint = decision.setpoint.copy()
@@ -160,29 +194,47 @@ class FleetLaw:
         index: the world's targets, indexed in zone-test coordinates.
         regenerator: regenerates targets for empty zones.
         epsilon: lower bound on the weights.
+        normalization: the centroid's form (``"weighted"`` or ``"count"``).
+        clearance: place each follower clear of the agents ranked before it that it can know of
+            (its in-neighbours, and those within ``sense_m`` of it), as the plan does; None: no
+            placement.
     """
 
     def __init__(
-        self, network: Network, index: TargetIndex, regenerator: Regenerator, epsilon: float
+        self,
+        network: Network,
+        index: TargetIndex,
+        regenerator: Regenerator,
+        epsilon: float,
+        normalization: str = "weighted",
+        clearance: placement.Clearance | None = None,
     ) -> None:
         self.network = network
         self.index = index
         self.regenerator = regenerator
         self.epsilon = float(epsilon)
+        self.normalization = normalization
+        self.clearance = clearance if network.dim == 2 else None
+        self.rank = placement.ranks(network)
         k = network.dim + 1
         self.weights = np.full((len(network.in_neighbours), k), 1.0 / k)
+        self.placement = np.zeros(len(network.in_neighbours), dtype=np.int8)
         self._last = np.zeros((len(network.in_neighbours), 3))
 
-    def decide(self, positions: np.ndarray, leader_setpoints: np.ndarray) -> tuple:
+    def decide(
+        self, positions: np.ndarray, leader_setpoints: np.ndarray, velocities: np.ndarray | None = None
+    ) -> tuple:
         """Decide every follower's setpoint from the fleet's actual positions.
 
         Args:
             positions: ``(N, 3)`` actual positions, row ``i - 1`` agent ``i``.
             leader_setpoints: ``(N_B + 1, 3)`` the leaders' fixed targets.
+            velocities: ``(N, 3)`` actual velocities (the proximity sensor reports them; the
+                placement keeps clear of where earlier agents are going); None: at rest.
 
         Returns:
             ``setpoints`` ``(N, 3)``, ``weights`` ``(N_F, n+1)``, ``zone_count`` ``(N_F,)`` and
-            ``state`` ``(N_F,)`` codes.
+            ``state`` ``(N_F,)`` codes; :attr:`placement` holds each follower's placement code.
         """
         net = self.network
         dim = net.dim
@@ -190,7 +242,7 @@ class FleetLaw:
         zones = nbr[..., :dim]
         frames = geometry.simplex_frames(zones)
         ok = frames[2]
-        centroid, count, _ = self.index.centroids(zones, frames)
+        centroid, count, _ = self.index.centroids(zones, frames, self.normalization, self.epsilon)
         state = np.full(len(zones), STATE_OK, dtype=np.int8)
         empty = ok & (count == 0)
         if empty.any():
@@ -200,6 +252,9 @@ class FleetLaw:
         if ok.any():
             sub = tuple(part[ok] for part in frames)
             self.weights[ok] = closed_form_weights(zones[ok], centroid[ok], self.epsilon, sub)
+        self.placement[:] = placement.PLACED_CLEAR
+        if self.clearance is not None and ok.any():
+            self._keep_clear(positions, velocities, zones, centroid, frames)
         setpoints = np.empty_like(positions)
         setpoints[: net.n_boundary + 1] = leader_setpoints
         follow = np.einsum("fk,fkc->fc", self.weights, nbr)
@@ -212,3 +267,36 @@ class FleetLaw:
         self._last = np.where(np.isfinite(follow), follow, self._last)
         setpoints[net.n_boundary + 1 :] = follow
         return setpoints, self.weights.copy(), count, state
+
+    def _keep_clear(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray | None,
+        zones: np.ndarray,
+        centroid: np.ndarray,
+        frames: tuple,
+    ) -> None:
+        """Move the weights of the followers whose point is within the clearance of an agent
+        ranked before them that they can know of to their placement (in place)."""
+        net = self.network
+        clear = self.clearance
+        xy = positions[:, :2]
+        if not np.isfinite(xy).all():
+            return
+        ahead = xy if velocities is None else placement.ahead(xy, velocities[:, :2])
+        first = net.first_follower
+        spots = np.einsum("fk,fkc->fc", self.weights, zones)
+        tree = cKDTree(xy)
+        ahead_tree = cKDTree(ahead)
+        for f, near in enumerate(ahead_tree.query_ball_point(spots, clear.clear_m)):
+            me = first + f
+            if not frames[2][f] or not any(self.rank[j + 1] < self.rank[me] for j in near):
+                continue
+            seen = set(tree.query_ball_point(xy[me - 1], clear.sense_m))
+            seen.update(int(j) - 1 for j in net.in_neighbours[f])
+            earlier = [j for j in seen if self.rank[j + 1] < self.rank[me]]
+            where = placement.place(centroid[f], zones[f], self.epsilon, ahead[earlier], clear.clear_m)
+            lam = geometry.barycentric(where.point[None], frames[0][f : f + 1], frames[1][f : f + 1])[0]
+            lam = np.clip(lam, self.epsilon, None)
+            self.weights[f] = lam / lam.sum()
+            self.placement[f] = where.state

@@ -11,11 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from covernet import geometry
+from covernet import geometry, placement
 from covernet.network import Network
+from covernet.placement import Clearance
 from covernet.regeneration import Regenerator
 from covernet.targets import Targets
+from covernet.weights import closed_form_weights
 from covernet.zones import TargetIndex, planar
 
 NORMALIZATIONS = ("weighted", "count")
@@ -23,6 +26,11 @@ NORMALIZATIONS = ("weighted", "count")
 ZONE_OK = "ok"
 ZONE_REGENERATED = "regenerated"
 ZONE_DEGENERATE = "degenerate"
+
+#: Why a zone was regenerated: no target at all in its closed simplex, or targets only on its
+#: boundary or its vertices (within ``epsilon`` of a face), which count for no zone.
+REASON_EMPTY = "no target in the zone"
+REASON_BOUNDARY = "targets only on the zone's boundary"
 
 
 @dataclass(frozen=True)
@@ -33,10 +41,20 @@ class Plan:
         network: the network planned on.
         desired_positions: ``(N, 3)`` map frame, metres; row ``i - 1`` is agent ``i``.
         desired_weights: ``(N_F, n+1)`` in the order of ``network.in_neighbours``.
-        zone_counts: ``(N_F,)`` targets in each follower's desired zone.
-        zone_state: ``(N_F,)`` ``"ok"``, ``"regenerated"`` (the zone held no target) or
-            ``"degenerate"`` (a flat zone: the vertex mean and equal weights stand in).
+        zone_counts: ``(N_F,)`` targets counted in each follower's desired zone.
+        zone_state: ``(N_F,)`` ``"ok"``, ``"regenerated"`` (no target counted: the Gaussian
+            regeneration's centroid stands in) or ``"degenerate"`` (a flat zone: the vertex
+            mean and equal weights stand in).
         normalization: ``"weighted"`` or ``"count"``.
+        boundary_counts: ``(N_F,)`` targets on the zone's boundary (counted for no zone).
+        centroid_positions: ``(N_F, 3)`` Algorithm 1's own point of each follower (its zone's
+            centroid, in the zone), before it kept clear of the agents ranked before it.
+        placement: ``(N_F,)`` :mod:`covernet.placement` codes (all ``PLACED_CLEAR`` without a
+            clearance).
+        nearest_agent: ``(N_F,)`` the agent ranked before each follower nearest its point (0
+            when none was within the sensor's range).
+        nearest_m: ``(N_F,)`` its distance, metres (inf: none).
+        clearance: what the plan kept clear of, or None.
     """
 
     network: Network
@@ -45,6 +63,12 @@ class Plan:
     zone_counts: np.ndarray
     zone_state: np.ndarray
     normalization: str
+    boundary_counts: np.ndarray | None = None
+    centroid_positions: np.ndarray | None = None
+    placement: np.ndarray | None = None
+    nearest_agent: np.ndarray | None = None
+    nearest_m: np.ndarray | None = None
+    clearance: Clearance | None = None
 
     def position(self, agent_id: int) -> np.ndarray:
         """``(3,)`` desired position of one agent."""
@@ -64,6 +88,13 @@ class Plan:
     def min_desired_weight(self) -> float:
         return float(self.desired_weights.min())
 
+    def regeneration_reason(self, row: int) -> str:
+        """Why follower row ``row``'s zone was regenerated ("" if it was not)."""
+        if self.zone_state[row] != ZONE_REGENERATED:
+            return ""
+        boundary = 0 if self.boundary_counts is None else int(self.boundary_counts[row])
+        return f"{REASON_BOUNDARY} ({boundary} there)" if boundary else REASON_EMPTY
+
 
 #: A desired position whose barycentric coordinates all exceed this is strictly inside its zone,
 #: so its children partition the zone and targets can descend from parent to child.
@@ -77,6 +108,8 @@ def plan(
     sigma_m: float = 2.0,
     resolution: int = 6,
     index: TargetIndex | None = None,
+    epsilon: float = 1e-3,
+    clearance: Clearance | None = None,
 ) -> Plan:
     """Run Algorithm 1.
 
@@ -85,18 +118,22 @@ def plan(
         targets: the target set (for n = 2 only x, y enter the zone test and the centroid).
         normalization: ``"weighted"`` (``sum T d / sum T``, DESIGN.md) or ``"count"``
             (``sum T d / |D|``, the paper's formula as printed).
-        sigma_m, resolution: of the regeneration for an empty zone.
+        sigma_m, resolution: of the regeneration for a zone that counts no target.
         index: a prebuilt :class:`TargetIndex` over the planar targets, to share with a caller.
+        epsilon: the weights' lower bound: a target counts for a zone only where its barycentric
+            coordinates there are all at least this (:func:`geometry.counted`), and every
+            desired weight is at least this.
+        clearance: keep every follower clear of the agents ranked before it
+            (:mod:`covernet.placement`; n = 2 only); None plans Algorithm 1 alone.
 
     Returns:
         The :class:`Plan`. For n = 2 each follower's altitude is the weighted altitude of its
         in-neighbours, so a fleet of leaders at one altitude plans at that altitude.
 
-    A follower's desired position strictly inside its zone splits the zone into its children,
-    so each target of the zone descends to the children whose closed simplex holds it, with its
-    barycentric coordinates updated in closed form; every layer costs one pass over the
-    targets. Children of a desired position on or outside its zone (count normalization) are
-    searched directly.
+    Every follower's point lies in its zone with weights >= epsilon (strictly inside), so its
+    children partition its zone: each target of the zone descends to the children whose closed
+    simplex holds it, with its barycentric coordinates updated in closed form, and every layer
+    costs one pass over the targets.
     """
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}")
@@ -114,7 +151,13 @@ def plan(
     desired[: network.n_boundary + 1] = network.leader_positions
     weights = np.zeros((n_f, k))
     counts = np.zeros(n_f, dtype=np.int64)
+    on_boundary = np.zeros(n_f, dtype=np.int64)
     state = np.full(n_f, ZONE_OK, dtype=object)
+    own = np.zeros((n_f, 3))
+    placed = np.full(n_f, placement.PLACED_CLEAR, dtype=np.int8)
+    nearest = np.zeros(n_f, dtype=np.int64)
+    nearest_m = np.full(n_f, np.inf)
+    clear = clearance if clearance is not None and dim == 2 else None
 
     def zones_of(rows: np.ndarray) -> np.ndarray:
         return desired[network.in_neighbours[rows] - 1]
@@ -126,13 +169,14 @@ def plan(
     owner, tidx, coords = hits.owner, hits.index, hits.coords
     for layer in range(1, network.n_layers + 1):
         z = len(rows)
-        origin, inverse, ok = frames
-        t = inten[tidx]
-        mass = np.bincount(owner, weights=t, minlength=z)
-        count = np.bincount(owner, minlength=z)
-        moment = np.column_stack(
-            [np.bincount(owner, weights=t * pts[tidx, a], minlength=z) for a in range(dim)]
-        )
+        ok = frames[2]
+        mine = geometry.counted(coords, epsilon)
+        o_c, t_c = owner[mine], tidx[mine]
+        t = inten[t_c]
+        mass = np.bincount(o_c, weights=t, minlength=z)
+        count = np.bincount(o_c, minlength=z)
+        closed = np.bincount(owner, minlength=z)
+        moment = np.column_stack([np.bincount(o_c, weights=t * pts[t_c, a], minlength=z) for a in range(dim)])
         denom = mass if normalization == "weighted" else count.astype(float)
         centroid = np.full((z, dim), np.nan)
         has = count > 0
@@ -144,12 +188,32 @@ def plan(
             centroid[empty] = regen.centroids(nbr_pos[empty][..., :dim])
         w = np.full((z, k), 1.0 / k)
         if ok.any():
-            w[ok] = geometry.barycentric(centroid[ok], origin[ok], inverse[ok])
+            # the count form's point may lie outside the zone: the weight QP's projection
+            # onto the weights >= epsilon is what a follower flies to
+            sub = tuple(f[ok] for f in frames)
+            w[ok] = closed_form_weights(nbr_pos[ok][..., :dim], centroid[ok], epsilon, sub)
         position = np.einsum("zk,zkc->zc", w, nbr_pos)
-        position[ok, :dim] = centroid[ok]
+        own[rows] = position
+        if clear is not None:
+            _keep_clear(
+                network,
+                rows,
+                ok,
+                nbr_pos,
+                centroid,
+                w,
+                position,
+                desired,
+                epsilon,
+                clear,
+                placed,
+                nearest,
+                nearest_m,
+            )
         desired[first + rows - 1] = position
         weights[rows] = w
         counts[rows] = np.where(ok, count, 0)
+        on_boundary[rows] = np.where(ok, closed - count, 0)
         state[rows[empty]] = ZONE_REGENERATED
         state[rows[~ok]] = ZONE_DEGENERATE
         if layer == network.n_layers:
@@ -190,14 +254,97 @@ def plan(
         tidx = np.concatenate([p[1] for p in parts])
         coords = np.concatenate([p[2] for p in parts])
         rows = next_rows
-    return Plan(network, desired, weights, counts, state, normalization)
+    return Plan(
+        network,
+        desired,
+        weights,
+        counts,
+        state,
+        normalization,
+        on_boundary,
+        own,
+        placed,
+        nearest,
+        nearest_m,
+        clear,
+    )
 
 
-def plan_direct(network: Network, targets: Targets, normalization: str = "weighted") -> Plan:
-    """Algorithm 1 written plainly, one follower at a time, for tests (no regeneration).
+#: Rounds of the planner's search for the agents a follower's sensor sees from its own point.
+SENSED_ROUNDS = 8
+
+
+def _keep_clear(
+    network: Network,
+    rows: np.ndarray,
+    ok: np.ndarray,
+    nbr_pos: np.ndarray,
+    centroid: np.ndarray,
+    w: np.ndarray,
+    position: np.ndarray,
+    desired: np.ndarray,
+    epsilon: float,
+    clear: Clearance,
+    placed: np.ndarray,
+    nearest: np.ndarray,
+    nearest_m: np.ndarray,
+) -> None:
+    """Place one layer's followers (rows ``rows``, in id order) clear of the agents ranked before
+    them: the leaders, every earlier layer and this layer's lower ids. Updates ``w`` and
+    ``position`` (this layer's, ``(Z, n+1)`` and ``(Z, 3)``) and the placement records in
+    place. Each follower sees, as in flight, the agents ranked before it within ``sense_m`` of
+    its own point (searched from its centroid, then from where it is placed, until stable)."""
+    first = network.first_follower
+    layer = int(network.layer[first + rows[0]])
+    earlier_rows = np.flatnonzero(network.layer[first:] < layer)
+    before = np.concatenate([np.arange(network.n_boundary + 1), first - 1 + earlier_rows])
+    tree = cKDTree(desired[before, :2])
+    layer_xy = np.zeros((0, 2))
+    layer_ids: list[int] = []
+    for z, row in enumerate(rows):
+        if ok[z]:
+            zone = nbr_pos[z, :, :2]
+            result = None
+            spot = position[z, :2]
+            seen: set[int] = set()
+            seen_layer: set[int] = set()
+            for _ in range(SENSED_ROUNDS):
+                # the agents its sensor sees from where it is placed (kept as the point moves,
+                # so that the point ends clear of every one it saw on the way)
+                grew = len(seen) + len(seen_layer)
+                seen.update(tree.query_ball_point(spot, clear.sense_m))
+                seen_layer.update(np.flatnonzero(np.hypot(*(layer_xy - spot).T) <= clear.sense_m).tolist())
+                if len(seen) + len(seen_layer) == grew and result is not None:
+                    break
+                near = np.array(sorted(seen), dtype=np.int64)
+                near_layer = np.array(sorted(seen_layer), dtype=np.int64)
+                others = np.vstack([desired[before[near], :2], layer_xy[near_layer]])
+                who = np.concatenate([before[near] + 1, np.asarray(layer_ids, dtype=np.int64)[near_layer]])
+                result = placement.place(centroid[z], zone, epsilon, others, clear.clear_m)
+                spot = result.point
+            if result.state != placement.PLACED_CLEAR:
+                frame = geometry.frame_of(zone)
+                lam = geometry.barycentric(result.point[None], frame[0][None], frame[1][None])[0]
+                w[z] = np.clip(lam, epsilon, None) / np.clip(lam, epsilon, None).sum()
+                position[z] = w[z] @ nbr_pos[z]
+                position[z, :2] = result.point
+            placed[row] = result.state
+            if result.nearest >= 0:
+                nearest[row] = int(who[result.nearest])
+                nearest_m[row] = result.nearest_m
+        layer_xy = np.vstack([layer_xy, position[z, :2]])
+        layer_ids.append(first + int(row))
+
+
+def plan_direct(
+    network: Network, targets: Targets, normalization: str = "weighted", epsilon: float = 1e-3
+) -> Plan:
+    """Algorithm 1 written plainly, one follower at a time, for tests (no regeneration, no
+    clearance): a target counts for a zone where its barycentric coordinates are all at least
+    ``epsilon``, and a point outside the weights' bounds (the count form) is projected onto them.
 
     Raises:
-        ValueError: if a desired zone holds no target.
+        ValueError: if a desired zone counts no target.
     """
     dim = network.dim
     pts = planar(targets.positions, dim)
@@ -210,14 +357,15 @@ def plan_direct(network: Network, targets: Targets, normalization: str = "weight
     for row, nbrs in enumerate(network.in_neighbours):
         verts = desired[nbrs - 1]
         coords = geometry.barycentric_in(pts, verts[:, :dim])
-        inside = geometry.inside(coords)
+        inside = geometry.counted(coords, epsilon)
         if not inside.any():
             raise ValueError(f"agent {network.first_follower + row}: empty zone")
         denom = t[inside].sum() if normalization == "weighted" else inside.sum()
         p = (t[inside, None] * pts[inside]).sum(0) / denom
         w = geometry.barycentric_in(p[None], verts[:, :dim])[0]
+        if w.min() < epsilon:
+            w = closed_form_weights(verts[None, :, :dim], p[None], epsilon)[0]
         desired[network.first_follower + row - 1] = w @ verts
-        desired[network.first_follower + row - 1, :dim] = p
         weights[row] = w
         counts[row] = inside.sum()
     state = np.full(n_f, ZONE_OK, dtype=object)

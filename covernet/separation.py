@@ -47,64 +47,148 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from covernet.placement import Clearance
+
 #: Projections onto the faces of a cell left empty by pairs already too close.
 PROJECTION_ROUNDS = 20
 #: An agent is blocked when its cell lets it make less than this share of its way to the goal
 #: (of at most a metre of it).
 BLOCKED_PROGRESS = 0.1
-#: A blocked agent aims this far to the right (clockwise, seen from above) of its goal.
+#: A blocked agent aims this far to the right (clockwise, seen from above) of its goal, at most
+#: this far away.
 RIGHT_HAND_TURN_RAD = math.radians(90.0)
+TURN_REACH_M = 4.0
+
+
+#: Vehicles this near are always reported, whatever their speeds (the range at rest, and the
+#: one the placement counts on: :func:`clearance_of`).
+NEAR_M = 8.0
+#: The share of ``margin_m`` the cell keeps at rest (the plan keeps all of it).
+REST_SHARE = 0.25
+#: Reported this much farther than the stopping room needs, metres.
+REPORT_SLACK_M = 1.0
 
 
 @dataclass(frozen=True)
 class SeparationParams:
     """Attributes:
     min_m: the separation to keep, metres (horizontal).
-    margin_m: kept beyond ``min_m`` at rest.
+    margin_m: kept beyond ``min_m`` at rest (``REST_SHARE`` of it by the cell, all of it by the
+        plan).
     horizon_s: what an agent covers before its correction acts, as seconds of its own speed
         towards the other (sensing age, control tick, link and autopilot latency).
     brake_m_s2: the deceleration the vehicle can count on (the autopilot's limit).
-    sense_m: the proximity sensor's range (vehicles farther away are not reported).
-    max_speed_m_s: a cap on the speed a setpoint asks for, m/s (0: none). The cell cannot stop
-        a vehicle that first sees another ``sense_m`` away while closing faster than it can
-        brake within its half of the gap; :func:`range_speed_m_s` is the speed that can
-        (3.5 m/s for an 8 m range), and the cap keeps every setpoint within the braking
-        distance ``max_speed_m_s**2 / (2 * brake_m_s2)`` of the vehicle.
+    sense_m: the range of the vehicle's traffic receiver (ADS-B In, Remote ID), metres. Its
+        reports keep the vehicles within :func:`report_radius_m` (those that can matter at the
+        two vehicles' speeds, at least ``NEAR_M``), and the speed is capped at what the range
+        lets a vehicle stop from (:func:`range_speed_m_s`: 10.4 m/s for 60 m).
+    max_speed_m_s: a lower cap on the speed a setpoint asks for, m/s (0: only the range's).
     """
 
     min_m: float = 1.0
-    margin_m: float = 0.2
+    margin_m: float = 0.4
     horizon_s: float = 0.3
     brake_m_s2: float = 2.5
-    sense_m: float = 8.0
+    sense_m: float = 60.0
     max_speed_m_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.min_m > 0 and self.margin_m >= 0 and self.horizon_s >= 0 and self.brake_m_s2 > 0):
             raise ValueError("separation: min_m and brake_m_s2 must be > 0, margin_m and horizon_s >= 0")
-        if self.sense_m <= self.min_m + self.margin_m:
-            raise ValueError("separation: sense_m must exceed min_m + margin_m")
+        if self.sense_m <= self.min_m + self.margin_m + REPORT_SLACK_M:
+            raise ValueError(
+                f"separation: sense_m must exceed min_m + margin_m + {REPORT_SLACK_M:g} m (the room to stop in)"
+            )
         if self.max_speed_m_s < 0:
-            raise ValueError("separation: max_speed_m_s must be >= 0 (0: no cap)")
+            raise ValueError("separation: max_speed_m_s must be >= 0 (0: only the sensor range's cap)")
+
+    @property
+    def rest_m(self) -> float:
+        """The distance the cell keeps at rest: ``min_m`` and ``REST_SHARE`` of the margin. The
+        plan keeps the whole margin (:func:`clearance_of`), so an agent ranked before another
+        can always come nearer to it than the later one's placement allows, and the later one
+        gives way."""
+        return self.min_m + REST_SHARE * self.margin_m
+
+    @property
+    def speed_cap_m_s(self) -> float:
+        """The speed every setpoint is held to: the sensor range's, or ``max_speed_m_s`` if
+        lower."""
+        cap = range_speed_m_s(self)
+        return min(cap, self.max_speed_m_s) if self.max_speed_m_s > 0 else cap
+
+
+def clearance_of(params: SeparationParams) -> Clearance:
+    """The clearance the plan and the flight keep between the agents' points: the whole
+    distance the separation keeps, from the agents reported at rest (``NEAR_M``)."""
+    return Clearance(params.min_m + params.margin_m, min(NEAR_M, params.sense_m))
+
+
+def stop_room_m(params: SeparationParams, speed_m_s: np.ndarray | float) -> np.ndarray | float:
+    """What a vehicle covers from ``speed_m_s`` before it stands: ``horizon_s`` of it, then
+    braking at ``brake_m_s2``, metres."""
+    return params.horizon_s * speed_m_s + np.square(speed_m_s) / (2.0 * params.brake_m_s2)
+
+
+def reach_m(params: SeparationParams, towards_m_s: np.ndarray) -> np.ndarray:
+    """How far a vehicle moving at ``towards_m_s`` (m/s, ``(M,)``, positive towards another)
+    comes that way before it stands: its stopping room (:func:`stop_room_m`) when closing;
+    when moving away, minus the distance it covers braking (it cannot turn back sooner)."""
+    towards = np.asarray(towards_m_s, dtype=float)
+    return np.where(
+        towards >= 0.0,
+        stop_room_m(params, np.maximum(towards, 0.0)),
+        -(towards**2) / (2.0 * params.brake_m_s2),
+    )
+
+
+def own_reach_m(params: SeparationParams, towards_m_s: np.ndarray, speed_m_s: float) -> np.ndarray:
+    """How far this vehicle may come towards each other one (``towards_m_s`` ``(M,)``, m/s)
+    before it stands, at its horizontal speed ``speed_m_s``. Closing at ``u`` it covers
+    ``horizon_s * u`` before a correction acts, then brakes; but its autopilot slews the
+    whole velocity vector at ``brake_m_s2``, so while the velocity turns towards a setpoint that
+    slides along a face, the part towards the other falls slower than ``brake_m_s2``: by at
+    most ``u * |dv| / (2 brake_m_s2)`` of travel for a velocity change ``|dv|``, taken as twice
+    the speed (a turn to a new velocity as fast). Moving away, it keeps the room it leaves."""
+    towards = np.asarray(towards_m_s, dtype=float)
+    closing = np.maximum(towards, 0.0)
+    slewed = params.horizon_s * closing + closing * speed_m_s / params.brake_m_s2
+    return np.where(
+        towards >= 0.0, np.maximum(slewed, stop_room_m(params, closing)), reach_m(params, towards)
+    )
+
+
+def report_radius_m(
+    params: SeparationParams, speed_a_m_s: np.ndarray | float, speed_b_m_s: np.ndarray | float
+) -> np.ndarray:
+    """How near two vehicles at these speeds (m/s, horizontal) must be for their proximity
+    sensors to report each other: within their distance kept, the faster one's stopping room
+    twice over (each takes half the gap) and what both close in ``horizon_s`` (a reading's
+    age), plus ``REPORT_SLACK_M``; never less than ``NEAR_M``, never more than ``sense_m``."""
+    fast = np.maximum(speed_a_m_s, speed_b_m_s)
+    need = (
+        params.rest_m
+        + 2.0 * stop_room_m(params, fast)
+        + params.horizon_s * (np.asarray(speed_a_m_s) + speed_b_m_s)
+        + REPORT_SLACK_M
+    )
+    return np.clip(need, min(NEAR_M, params.sense_m), params.sense_m)
 
 
 def range_speed_m_s(params: SeparationParams) -> float:
-    """The speed from which a vehicle stops within its half of the sensor's range beyond the
-    distance kept: ``horizon_s * v + v**2 / (2 * brake_m_s2) = (sense_m - min_m - margin_m) / 2``,
-    m/s."""
+    """The speed two vehicles may fly at and still be reported to each other in time to stop:
+    the ``v`` at which :func:`report_radius_m` ``(v, v)`` reaches ``sense_m``, m/s."""
     a, h = params.brake_m_s2, params.horizon_s
-    room = (params.sense_m - params.min_m - params.margin_m) / 2.0
-    return a * (-h + math.sqrt(h * h + 2.0 * room / a))
+    room = params.sense_m - params.rest_m - REPORT_SLACK_M  # v^2/a + 4 h v = room
+    return a * (-2.0 * h + math.sqrt(4.0 * h * h + room / a))
 
 
 def limit_speed(setpoint_m: np.ndarray, pos_m: np.ndarray, params: SeparationParams) -> np.ndarray:
     """``setpoint_m`` ``(3,)`` moved towards ``pos_m`` ``(3,)`` so that it lies within the
-    horizontal braking distance of ``params.max_speed_m_s`` (an autopilot that shapes its
-    target at ``brake_m_s2`` then flies towards it no faster); unchanged without a cap."""
+    horizontal braking distance of ``params.speed_cap_m_s`` (an autopilot that shapes its
+    target at ``brake_m_s2`` then flies towards it no faster)."""
     out = np.array(setpoint_m, dtype=float)
-    if params.max_speed_m_s <= 0:
-        return out
-    reach_m = params.max_speed_m_s**2 / (2.0 * params.brake_m_s2)
+    reach_m = params.speed_cap_m_s**2 / (2.0 * params.brake_m_s2)
     step = out[:2] - pos_m[:2]
     length = float(np.hypot(*step))
     if length > reach_m:
@@ -119,6 +203,7 @@ def separate_one(
     others_pos_m: np.ndarray,
     params: SeparationParams,
     holding: bool = False,
+    others_vel_m_s: np.ndarray | None = None,
 ) -> np.ndarray:
     """One agent's corrected setpoint.
 
@@ -131,6 +216,8 @@ def separate_one(
         holding: the setpoint is a fixed hold point the vehicle is braking to: only a pair
             already too close acts (pushed apart), since cutting a hold point made a vehicle
             in a crowd drift metres while the fleet held.
+        others_vel_m_s: ``(M, 3)`` their velocities (None: taken as closing as fast as this
+            agent, the plain half of the gap each).
 
     Returns:
         ``(3,)`` the setpoint to send (the law's when nobody is near); altitude unchanged.
@@ -146,22 +233,36 @@ def separate_one(
     rel, dist = rel[near], dist[near]
     # unit vectors from each other vehicle to this one (any direction for one exactly here)
     away = np.where(dist[:, None] > 1e-6, rel / np.maximum(dist, 1e-6)[:, None], [1.0, 0.0])
-    towards = np.maximum(-(away @ np.asarray(vel_m_s, dtype=float)[:2]), 0.0)
-    half_gap = (dist - params.min_m - params.margin_m) / 2.0
-    limit = half_gap - params.horizon_s * towards - towards**2 / (2.0 * params.brake_m_s2)
-    # closing too fast for the gap: a setpoint where the vehicle is already brakes it as hard
-    # as its autopilot can, one further back would only fly it back afterwards; only a pair
-    # already too close is pushed apart, by half its shortfall each
+    vel = np.asarray(vel_m_s, dtype=float)[:2]
+    own_reach = own_reach_m(params, -(away @ vel), float(np.hypot(*vel)))
+    if others_vel_m_s is None:
+        their_reach = own_reach
+    else:
+        their_vel = np.asarray(others_vel_m_s, dtype=float)[near][:, :2]
+        their_reach = reach_m(params, (their_vel * away).sum(axis=1))
+    half_gap = (dist - params.rest_m) / 2.0
+    # the gap beyond the distance kept is shared half and half, less what each vehicle comes
+    # towards the other before it can stand: its own stopping room, and the other's (or the
+    # room the other leaves as it moves away, which it cannot take back before it stands)
+    limit = half_gap - (own_reach + their_reach) / 2.0
+    # braking points already too close (closing too fast for the gap): a setpoint where the
+    # vehicle is brakes it as hard as its autopilot can, one further back would only fly it
+    # back afterwards; only a pair already too close is pushed apart, by half its shortfall
     limit = np.maximum(limit, np.minimum(half_gap, 0.0))
     if holding:
         limit = np.where(half_gap < 0.0, half_gap, np.inf)
     wanted = out[:2] - pos_m[:2]
-    step = _project(wanted, away, limit)
     way_m = float(np.hypot(*wanted))
+    # a face farther than any step can reach cannot bind (a projection onto a cell that holds
+    # the vehicle moves no point farther from it than it was)
+    reach = max(way_m, TURN_REACH_M) + max(0.0, -float(limit.min()))
+    binding = limit <= reach
+    away, limit = away[binding], limit[binding]
+    step = _project(wanted, away, limit)
     if not holding and way_m > params.min_m + params.margin_m:
         goal_dir = wanted / way_m
         if step @ goal_dir < BLOCKED_PROGRESS * min(way_m, 1.0):
-            step = _project(_turned_right(goal_dir) * min(way_m, params.sense_m / 2), away, limit)
+            step = _project(_turned_right(goal_dir) * min(way_m, TURN_REACH_M), away, limit)
     out[:2] = pos_m[:2] + step
     return out
 
@@ -215,8 +316,9 @@ def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndar
 def separate_fleet(
     setpoints_m: np.ndarray, pos_m: np.ndarray, vel_m_s: np.ndarray, params: SeparationParams
 ) -> np.ndarray:
-    """Every agent's corrected setpoint, each from the vehicles within its sensor's range
-    (what :func:`separate_one` does on each vehicle, for the dry run).
+    """Every agent's corrected setpoint, each from the vehicles its sensor reports (those within
+    :func:`report_radius_m` at the two speeds): what :func:`separate_one` does on each vehicle,
+    for the dry run.
 
     Args:
         setpoints_m, pos_m, vel_m_s: ``(N, 3)``.
@@ -224,19 +326,39 @@ def separate_fleet(
     Returns:
         ``(N, 3)`` setpoints.
     """
-    out = np.array(setpoints_m, dtype=float)
-    if params.max_speed_m_s > 0:
-        out = np.array([limit_speed(sp, p, params) for sp, p in zip(out, pos_m, strict=True)]).reshape(
-            out.shape
-        )
-    tree = cKDTree(pos_m[:, :2])
-    pairs = tree.query_pairs(params.sense_m, output_type="ndarray")
-    if len(pairs) == 0:
+    out = np.array([limit_speed(sp, p, params) for sp, p in zip(setpoints_m, pos_m, strict=True)]).reshape(
+        np.shape(setpoints_m)
+    )
+    a, b = reported_pairs(pos_m, vel_m_s, params)
+    if len(a) == 0:
         return out
     near: dict[int, list[int]] = {}
-    for a, b in pairs:
-        near.setdefault(int(a), []).append(int(b))
-        near.setdefault(int(b), []).append(int(a))
+    for i, j in zip(a.tolist(), b.tolist(), strict=True):
+        near.setdefault(i, []).append(j)
+        near.setdefault(j, []).append(i)
     for i, js in near.items():
-        out[i] = separate_one(setpoints_m[i], pos_m[i], vel_m_s[i], pos_m[js], params)
+        out[i] = separate_one(setpoints_m[i], pos_m[i], vel_m_s[i], pos_m[js], params, False, vel_m_s[js])
     return out
+
+
+def reported_pairs(
+    pos_m: np.ndarray, vel_m_s: np.ndarray, params: SeparationParams, candidates: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``(a, b)`` (each ``(P,)``, indices into ``pos_m``) whose proximity sensors
+    report each other: horizontally within :func:`report_radius_m` of their speeds.
+
+    Args:
+        pos_m, vel_m_s: ``(N, 3)`` map frame.
+        candidates: ``(P, 2)`` the pairs to look at (default: every pair within ``sense_m``).
+    """
+    speed = np.hypot(vel_m_s[:, 0], vel_m_s[:, 1])
+    if candidates is None:
+        radius = float(report_radius_m(params, speed.max(initial=0.0), speed.max(initial=0.0)))
+        candidates = cKDTree(pos_m[:, :2]).query_pairs(radius, output_type="ndarray")
+    empty = np.zeros(0, dtype=np.int64)
+    if len(candidates) == 0:
+        return empty, empty
+    a, b = candidates[:, 0], candidates[:, 1]
+    d = np.hypot(*(pos_m[a, :2] - pos_m[b, :2]).T)
+    keep = d <= report_radius_m(params, speed[a], speed[b])
+    return a[keep], b[keep]

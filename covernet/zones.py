@@ -253,13 +253,14 @@ class TargetIndex:
         inverse: np.ndarray,
         ok: np.ndarray,
         normalization: str,
+        tol: float = geometry.INSIDE_TOL,
     ) -> tuple:
-        """Zone sums through the grid, a chunk at a time, never holding every hit."""
+        """Zone sums through the grid, a chunk at a time, never holding every hit (a target
+        counts where its coordinates are all >= ``-tol``)."""
         z, _, n = simplices.shape
         mass = np.zeros(z)
         count = np.zeros(z, dtype=np.int64)
         moment = np.zeros((z, n))
-        tol = geometry.INSIDE_TOL
         for owner, idx in self._candidates(simplices, ok):
             pts = self.sorted_points[idx]
             keep = np.ones(len(idx), dtype=bool)
@@ -307,8 +308,13 @@ class TargetIndex:
         simplices: np.ndarray,
         frames: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         normalization: str = "weighted",
+        epsilon: float | None = None,
     ) -> tuple:
         """Mass centroids of the targets in each zone (see :meth:`zone_mass`).
+
+        Args:
+            epsilon: count only the targets whose barycentric coordinates are all at least
+                this (:func:`geometry.counted`); None counts the closed zone.
 
         Small problems (zones x targets under ``DENSE_LIMIT``) test every target against every
         zone with two matrix products; larger ones go through the grid (:meth:`query`).
@@ -317,9 +323,10 @@ class TargetIndex:
         frames = frames if frames is not None else geometry.simplex_frames(simplices)
         z = len(simplices)
         origin, inverse, ok = frames
+        tol = geometry.INSIDE_TOL if epsilon is None else -max(float(epsilon), geometry.STRICT_MIN)
         if z * len(self.points) > DENSE_LIMIT:
-            return self._sparse_sums(simplices, origin, inverse, ok, normalization)
-        mask, _ = self._dense(origin, inverse, ok, geometry.INSIDE_TOL)
+            return self._sparse_sums(simplices, origin, inverse, ok, normalization, tol)
+        mask, _ = self._dense(origin, inverse, ok, tol)
         weighted = mask * self.intensity[None, :]
         mass = weighted.sum(axis=1)
         count = np.count_nonzero(mask, axis=1)

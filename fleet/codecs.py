@@ -187,8 +187,12 @@ class ZoneTargets:
 
 MISSION_FORMAT = "covernet.mission/1"
 #: Vehicles one proximity report may hold.
-MAX_NEARBY = 256
+MAX_NEARBY = 1024
+#: The largest agent id a payload may name.
+MAX_AGENT_ID = 10_000_000
 PHASES = ("standby", "coverage", "hold", "land", "rtl")
+#: The zone centroid's forms (the fleet file's ``mission.centroid``).
+CENTROID_FORMS = ("weighted", "count")
 #: What bridges in coverage do when the ground station vanishes (the fleet file's
 #: ``mission.on_gcs_loss``).
 GCS_LOSS_POLICIES = ("continue", "hold")
@@ -230,6 +234,7 @@ class Mission:
             alive (one of GCS_LOSS_POLICIES).
         separation: how bridges keep their vehicles apart, from what the proximity sensor
             (``world/nearby/<id>``) reports; None: the paper's law as written.
+        centroid: the zone centroid's form, ``"weighted"`` or ``"count"`` (the plan's).
     """
 
     fleet: str
@@ -245,6 +250,7 @@ class Mission:
     agents: dict[int, AgentSpec]
     separation: SeparationParams | None = None
     on_gcs_loss: str = "continue"
+    centroid: str = "weighted"
 
     def encode(self) -> bytes:
         agents = {}
@@ -273,6 +279,8 @@ class Mission:
             doc["separation"] = asdict(self.separation)
         if self.on_gcs_loss != "continue":
             doc["on_gcs_loss"] = self.on_gcs_loss
+        if self.centroid != "weighted":
+            doc["centroid"] = self.centroid
         return json.dumps(doc, separators=(",", ":")).encode()
 
     @staticmethod
@@ -338,6 +346,7 @@ class Mission:
             agents=agents,
             separation=_separation(doc.get("separation")),
             on_gcs_loss=_choice(doc, "on_gcs_loss", GCS_LOSS_POLICIES, "continue"),
+            centroid=_choice(doc, "centroid", CENTROID_FORMS, "weighted"),
         )
 
     def with_phase(self, phase: str) -> Mission:
@@ -539,25 +548,29 @@ class Coverage:
 @dataclass(frozen=True)
 class Nearby:
     """What an agent's proximity sensor reports (``world/nearby/<id>``): the other vehicles
-    within its range, map frame.
+    that can matter to it (:func:`covernet.separation.report_radius_m`), map frame, each with
+    the agent id it broadcasts (as ADS-B and Remote ID do).
 
     Attributes:
         agent_id: whose sensor.
         sim_time_s: the simulation clock of the reading.
         pos_m, vel_m_s: ``(M, 3)`` positions and velocities of the vehicles seen.
+        ids: ``(M,)`` their agent ids (0 where a reading carried none).
     """
 
     agent_id: int
     sim_time_s: float
     pos_m: np.ndarray
     vel_m_s: np.ndarray
+    ids: np.ndarray | None = None
 
     def encode(self) -> bytes:
         rows = ",".join(
             f"[{p[0]:.3f},{p[1]:.3f},{p[2]:.3f},{v[0]:.3f},{v[1]:.3f},{v[2]:.3f}]"
             for p, v in zip(self.pos_m, self.vel_m_s, strict=True)
         )
-        return f'{{"id":{self.agent_id:d},"t":{self.sim_time_s:.6f},"vehicles":[{rows}]}}'.encode()
+        ids = "" if self.ids is None else ',"ids":[' + ",".join(str(int(i)) for i in self.ids) + "]"
+        return f'{{"id":{self.agent_id:d},"t":{self.sim_time_s:.6f},"vehicles":[{rows}]{ids}}}'.encode()
 
     @staticmethod
     def decode(payload: bytes, expected_id: int | None = None) -> Nearby:
@@ -571,4 +584,16 @@ class Nearby:
         if not isinstance(raw, list) or len(raw) > MAX_NEARBY:
             raise CodecError(f"vehicles: a list of at most {MAX_NEARBY} vehicles")
         rows = _points(raw, "vehicles", (6,)) if raw else np.zeros((0, 6))
-        return Nearby(agent_id, _number(doc, "t", limit=1e10), rows[:, :3], rows[:, 3:])
+        ids = None
+        if "ids" in doc:
+            raw_ids = doc["ids"]
+            if (
+                not isinstance(raw_ids, list)
+                or len(raw_ids) != len(rows)
+                or not all(
+                    isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= MAX_AGENT_ID for i in raw_ids
+                )
+            ):
+                raise CodecError("ids: one agent id per vehicle")
+            ids = np.array(raw_ids, dtype=np.int64)
+        return Nearby(agent_id, _number(doc, "t", limit=1e10), rows[:, :3], rows[:, 3:], ids)

@@ -21,12 +21,13 @@ import numpy as np
 import zenoh
 
 from covernet import metrics
-from covernet.planning import Plan, plan
+from covernet.planning import Plan
 from covernet.targets import Targets
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import Fleet
-from gcs.mission import mission_for
+from gcs import report
+from gcs.mission import mission_for, plan_for
 from gcs.recorder import FlightRecorder
 from gcs.vehicles import GUIDED, LAND, RTL, TAKEOFF, M, VehicleLinks, mode_name
 
@@ -36,7 +37,8 @@ log = logging.getLogger(__name__)
 BATCH_S = 0.01
 #: Snapshots of the fleet's positions for the flight metrics, per simulated second.
 SNAPSHOT_RATE_HZ = 20.0
-#: Converged: every agent within this of its setpoint, setpoints moving less than SETTLE_SPEED.
+#: Converged: every agent within this of its setpoint and of the plan, setpoints moving less
+#: than SETTLE_SPEED for SETTLE_FOR_S.
 SETTLE_ERROR_M = 0.1
 SETTLE_SPEED_M_S = 0.05
 SETTLE_FOR_S = 2.0
@@ -104,10 +106,7 @@ class GroundStation:
         self.bring_up = bring_up
         self.recorder = recorder
         self._sim_now_s = 0.0
-        m = fleet.mission
-        self.plan: Plan = plan(
-            fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
-        )
+        self.plan: Plan = plan_for(fleet, targets)
         self.mission = self._mission(version=1, phase="standby")
         if recorder is not None:
             recorder.plan(0, self.plan, targets)
@@ -131,6 +130,7 @@ class GroundStation:
         self.converged_sim_s: float | None = None
         self.record = FlightRecord()
         self._settled_since: float | None = None
+        self._settled_off_plan = False
         self._last_snapshot_sim = -math.inf
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -159,6 +159,7 @@ class GroundStation:
         )
         self._token = session.liveliness().declare_token(keys.alive(name, "gcs"))
         self.published = False
+        self._report_plan()
         if not bring_up:
             self.stage_index = len(STAGES)
             self.mission = self.mission.with_phase("coverage")
@@ -193,11 +194,9 @@ class GroundStation:
     def update_mission(self, fleet: Fleet) -> None:
         """A new geometry (or targets) mid-flight: a new mission version, same phase."""
         self.fleet = fleet
-        m = fleet.mission
-        self.plan = plan(
-            fleet.network, self.targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution
-        )
+        self.plan = plan_for(fleet, self.targets)
         self.mission = self._mission(self.mission.version + 1, self.mission.phase)
+        self._report_plan()
         if self.recorder is not None:
             self.recorder.plan(self._t_ns(), self.plan, self.targets)
         self.converged_sim_s = None
@@ -282,6 +281,23 @@ class GroundStation:
         self.rejected += 1
         if self.rejected <= 10 or self.rejected % 1000 == 0:
             log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
+
+    def _report_plan(self) -> None:
+        """Say what the plan is, and plainly where the separation cannot be kept at it."""
+        doc = {
+            "plan": report.plan_section(self.plan, self.targets, 0.0),
+            "agents": report.agents_section(self.plan),
+        }
+        sep = doc["plan"]["separation"]
+        self.event(
+            "plan",
+            f"closest pair {sep['min_pair_m']:.2f} m, {len(sep['pushed'])} follower(s) placed clear, "
+            f"{len(sep['blocked'])} zone(s) too small for the separation",
+        )
+        for note in report.plan_notes(doc):
+            if note.startswith("WARNING"):
+                log.warning("%s", note)
+                self.event("plan", note)
 
     def event(self, kind: str, text: str) -> None:
         sim = self.sim_time_s()
@@ -514,14 +530,32 @@ class GroundStation:
             if self._settled_since is None:
                 self._settled_since = sim
             if self.converged_sim_s is None and sim - self._settled_since >= SETTLE_FOR_S:
-                self.converged_sim_s = self._settled_since - self.coverage_start_sim_s
-                plan_err = np.linalg.norm(pos - self.plan.desired_positions, axis=1).max()
-                self.event(
-                    "converged",
-                    f"at {self.converged_sim_s:.2f} s after coverage start; worst error to the plan {plan_err:.3f} m",
-                )
+                to_plan = np.linalg.norm(pos - self.plan.desired_positions, axis=1)
+                worst = int(np.argmax(to_plan))
+                settled_s = self._settled_since - self.coverage_start_sim_s
+                if to_plan[worst] <= SETTLE_ERROR_M:
+                    self.converged_sim_s = settled_s
+                    self.event(
+                        "converged",
+                        f"at {settled_s:.2f} s after coverage start; worst error to the plan {to_plan[worst]:.3f} m",
+                    )
+                elif not self._settled_off_plan:
+                    # still, but not where the plan is: say so once, and keep watching
+                    self._settled_off_plan = True
+                    log.warning(
+                        "settled %.2f s after coverage start but %.2f m from the plan (agent %d): not converged",
+                        settled_s,
+                        to_plan[worst],
+                        worst + 1,
+                    )
+                    self.event(
+                        "settled",
+                        f"at {settled_s:.2f} s after coverage start, {to_plan[worst]:.2f} m from the plan "
+                        f"(agent {worst + 1}): not converged",
+                    )
         else:
             self._settled_since = None
+            self._settled_off_plan = False
 
     def status(self) -> dict:
         """The live fleet table (the ``gcs/status`` answer)."""

@@ -573,6 +573,7 @@ def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str,
         "fleet_file": str(gs.fleet.path),
         "outcome": reason,
         "mission": report.mission_section(gs.fleet),
+        "plan": report.plan_section(plan, gs.targets, 0.0),
         "agents": agents,
         "flight": flight,
         "events": gs.events,
@@ -591,6 +592,8 @@ def _print_summary(doc: dict) -> None:
     f = doc["flight"]
     r = doc["resources"]
     lines = ["", "summary"]
+    if "plan" in doc:
+        lines += [f"  {note}" for note in report.plan_notes(doc) if note.startswith("WARNING")]
     if f:
         lines += [
             f"  converged to 0.5 m of the plan at {_num(f.get('converged_0p5_s'))} s, to 0.1 m at {_num(f.get('converged_0p1_s'))} s (from coverage start)",

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from covernet.network import ROLE_FOLLOWER
+from covernet.planning import Plan, plan
+from covernet.separation import clearance_of
+from covernet.targets import Targets
 from fleet.codecs import AgentSpec, Mission
 from fleet.fleetfile import Fleet
 
@@ -55,4 +58,23 @@ def mission_for(
         agents=agents,
         separation=m.separation,
         on_gcs_loss=m.on_gcs_loss,
+        centroid=m.centroid,
+    )
+
+
+def plan_for(fleet: Fleet, targets: Targets, keep_clear: bool = True) -> Plan:
+    """The mission's plan: Algorithm 1 with the fleet file's centroid form, weight bound and
+    regeneration, each follower kept clear of the agents ranked before it by the distance the
+    separation keeps at rest (none when the mission keeps no separation, or with
+    ``keep_clear=False``: Algorithm 1's own plan). What ``gcs plan`` writes, ``gcs simulate``
+    flies and ``gcs run`` judges."""
+    m = fleet.mission
+    return plan(
+        fleet.network,
+        targets,
+        m.centroid,
+        m.regeneration_sigma_m,
+        m.regeneration_resolution,
+        epsilon=m.epsilon,
+        clearance=None if m.separation is None or not keep_clear else clearance_of(m.separation),
     )

@@ -9,13 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
-from covernet.planning import Plan, plan
+from covernet.planning import Plan
+from covernet.shaping import ARDUCOPTER
 from covernet.simulate import Flight, simulate
 from covernet.targets import Targets
 from fleet.fleetfile import Fleet, load
 from fleet.ids import parse_ids
 from gcs import plots, recorder, report
+from gcs.mission import plan_for
 from gcs.progress import Progress
+
+#: ``gcs simulate --vehicle-model``: the autopilot's target shaping of each.
+VEHICLE_MODELS = {"arducopter": ARDUCOPTER, "paper": None}
 
 #: The agents of the paper's Fig. 6 and Fig. 7.
 PAPER_AGENTS = (13, 45, 51)
@@ -40,9 +45,9 @@ def add_common(parser: argparse.ArgumentParser) -> None:
 
 
 def make_plan(fleet: Fleet, targets: Targets) -> tuple[Plan, float]:
-    m = fleet.mission
+    """The mission's plan (:func:`gcs.mission.plan_for`) and the seconds it took."""
     started = time.perf_counter()
-    result = plan(fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution)
+    result = plan_for(fleet, targets)
     return result, time.perf_counter() - started
 
 
@@ -50,16 +55,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
     fleet = load(args.fleet)
     targets = fleet.targets(args.targets)
     result, elapsed = make_plan(fleet, targets)
-    doc = report.plan_document(fleet, result, targets, elapsed)
+    doc = report.plan_document(fleet, result, targets, elapsed, plan_for(fleet, targets, keep_clear=False))
     report.write_json(doc, args.json)
     if not args.quiet:
         p = doc["plan"]
+        sep = p["separation"]
         print(
             f"planned {fleet.network.n_agents} agents on {len(targets)} targets in {p['time_ms']:.1f} ms; "
-            f"smallest desired weight {p['min_desired_weight']:.4f}; "
+            f"smallest desired weight {p['min_desired_weight']:.4f}; closest pair {sep['min_pair_m']:.2f} m "
+            f"(agents {sep['min_pair'][0]} and {sep['min_pair'][1]}); "
             f"{len(p['regenerated_zones'])} regenerated zone(s) -> {args.json}",
             file=sys.stderr,
         )
+        for note in report.plan_notes(doc):
+            print(note, file=sys.stderr)
         if doc["targets"]["outside_polytope"]:
             print(
                 f"warning: {doc['targets']['outside_polytope']} target(s) lie outside the leading polytope and are never covered",
@@ -87,8 +96,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         progress=progress,
         follower_gains=m.follower_gains,
         separation=m.separation,
+        normalization=m.centroid,
+        shaping=VEHICLE_MODELS[args.vehicle_model],
     )
-    doc = report.simulate_document(fleet, result, targets, plan_elapsed, flight, m.setpoint_rate_hz)
+    doc = report.simulate_document(
+        fleet,
+        result,
+        targets,
+        plan_elapsed,
+        flight,
+        m.setpoint_rate_hz,
+        plan_for(fleet, targets, keep_clear=False),
+    )
+    doc["flight"]["vehicle_model"] = args.vehicle_model
     report.write_json(doc, args.json)
     f = doc["flight"]
     progress.done(f"{f['duration_s']:.1f} s of flight, {f['real_time_factor']:.0f}x real time")
@@ -104,6 +124,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"figures: {', '.join(str(p) for p in written)}", file=sys.stderr)
     if not args.quiet:
+        for note in report.plan_notes(doc):
+            print(note, file=sys.stderr)
         c5, c1 = f["converged_0p5_s"], f["converged_0p1_s"]
         print(
             f"converged to 0.5 m at {_fmt_s(c5)}, to 0.1 m at {_fmt_s(c1)}; final max error {f['final_max_error_m']:.3g} m; "
@@ -199,6 +221,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_common(s)
     s.add_argument("--duration-s", type=_positive, default=20.0, help="flight time in seconds (default 20)")
+    s.add_argument(
+        "--vehicle-model",
+        choices=sorted(VEHICLE_MODELS),
+        default="arducopter",
+        help=(
+            "arducopter (default): each autopilot shapes its target as ArduCopter does (10 m/s, 2.5 m/s²), as the "
+            "sitl's vehicles do and as the separation assumes; paper: the paper's 4th-order loop on the raw "
+            "setpoint (no speed or acceleration limit, up to ~28 m/s; the separation's guarantees do not hold)"
+        ),
+    )
     s.add_argument(
         "--plot",
         type=Path,

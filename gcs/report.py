@@ -12,8 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from covernet import metrics
+from covernet import metrics, placement
 from covernet.network import ROLE_FOLLOWER
 from covernet.planning import Plan
 from covernet.simulate import Flight
@@ -76,7 +77,10 @@ def targets_section(fleet: Fleet, targets: Targets, plan: Plan) -> dict[str, Any
 
 
 def agents_section(plan: Plan) -> list[dict[str, Any]]:
-    """One entry per agent: role, layer, in-neighbours (ascending), desired position and weights."""
+    """One entry per agent: role, layer, in-neighbours (ascending), desired position and weights;
+    a follower's zone (targets counted and on its boundary, its state and why it was
+    regenerated) and its placement (``clear``, or ``pushed`` / ``blocked`` with Algorithm 1's own
+    point and the agent ranked before it that it kept clear of)."""
     net = plan.network
     out = []
     for agent in range(1, net.n_agents + 1):
@@ -94,31 +98,101 @@ def agents_section(plan: Plan) -> list[dict[str, Any]]:
             weights = plan.weights_of(agent)
             entry["desired_weights"] = {str(j): round(weights[j], 12) for j in sorted(weights)}
             entry["zone_target_count"] = int(plan.zone_counts[row])
+            entry["zone_boundary_count"] = (
+                int(plan.boundary_counts[row]) if plan.boundary_counts is not None else 0
+            )
             entry["zone_state"] = str(plan.zone_state[row])
+            if plan.zone_state[row] == "regenerated":
+                entry["zone_reason"] = plan.regeneration_reason(row)
+            code = int(plan.placement[row]) if plan.placement is not None else placement.PLACED_CLEAR
+            entry["placement"] = placement.PLACEMENT_NAMES[code]
+            if code != placement.PLACED_CLEAR:
+                own = plan.centroid_positions[row]
+                entry["algorithm1_position"] = _vec(own)
+                entry["placement_moved_m"] = _round(float(np.hypot(*(plan.position(agent)[:2] - own[:2]))))
+                entry["clear_of"] = int(plan.nearest_agent[row])
+                entry["clear_of_m"] = _round(float(plan.nearest_m[row]))
         out.append(entry)
     return out
 
 
-def plan_section(plan: Plan, targets: Targets, elapsed_s: float) -> dict[str, Any]:
+def closest_pairs(positions_xy: np.ndarray, below_m: float) -> tuple[float, list[int], list[list[Any]]]:
+    """The horizontal closest pair of ``(N, 2)`` points (distance, 1-based ids) and every pair
+    closer than ``below_m`` (``[a, b, distance]``, closest first)."""
+    if len(positions_xy) < 2:
+        return float("inf"), [], []
+    pairs = cKDTree(positions_xy).query_pairs(max(below_m, 1e-9), output_type="ndarray")
+    d, idx = cKDTree(positions_xy).query(positions_xy, k=2)
+    i = int(np.argmin(d[:, 1]))
+    closest = [i + 1, int(idx[i, 1]) + 1]
+    below = []
+    if len(pairs):
+        dist = np.hypot(*(positions_xy[pairs[:, 0]] - positions_xy[pairs[:, 1]]).T)
+        for k in np.argsort(dist):
+            below.append([int(pairs[k, 0]) + 1, int(pairs[k, 1]) + 1, _round(float(dist[k]))])
+    return float(d[i, 1]), sorted(closest), below
+
+
+def plan_section(
+    plan: Plan, targets: Targets, elapsed_s: float, algorithm1: Plan | None = None
+) -> dict[str, Any]:
+    """The plan's summary: its zones, its separation and its cost, beside Algorithm 1's own
+    plan (the same without any placement) when given."""
     net = plan.network
     dim = net.dim
     state = plan.zone_state
     ids = net.follower_ids
-    return {
+    pts = planar(targets.positions, dim)
+    doc: dict[str, Any] = {
         "normalization": plan.normalization,
         "time_ms": round(elapsed_s * 1e3, 3),
         "min_desired_weight": _round(plan.min_desired_weight),
         "regenerated_zones": [int(i) for i in ids[state == "regenerated"]],
+        "regenerated": [
+            {"agent": int(ids[r]), "reason": plan.regeneration_reason(r)}
+            for r in np.flatnonzero(state == "regenerated")
+        ],
         "degenerate_zones": [int(i) for i in ids[state == "degenerate"]],
         "locational_cost": _round(
-            metrics.locational_cost(
-                plan.desired_positions[:, :dim], planar(targets.positions, dim), targets.intensity
-            )
+            metrics.locational_cost(plan.desired_positions[:, :dim], pts, targets.intensity)
         ),
     }
+    clear = plan.clearance
+    codes = plan.placement if plan.placement is not None else np.zeros(len(ids), dtype=np.int8)
+    below_m = clear.clear_m if clear is not None else 0.0
+    closest_m, pair, below = closest_pairs(plan.desired_positions[:, :2], below_m - 1e-9)
+    doc["separation"] = {
+        "clear_m": None if clear is None else clear.clear_m,
+        "sense_m": None if clear is None else clear.sense_m,
+        "min_pair_m": _round(closest_m),
+        "min_pair": pair,
+        "pairs_below_clear": below,
+        "pushed": [int(i) for i in ids[codes == placement.PLACED_PUSHED]],
+        "blocked": [int(i) for i in ids[codes == placement.PLACED_BLOCKED]],
+        "guaranteed": clear is not None and not below,
+    }
+    if algorithm1 is not None:
+        a1_m, a1_pair, a1_below = closest_pairs(algorithm1.desired_positions[:, :2], below_m - 1e-9)
+        doc["algorithm1"] = {
+            "min_pair_m": _round(a1_m),
+            "min_pair": a1_pair,
+            "pairs_below_clear": len(a1_below),
+            "separation_feasible": not a1_below,
+            "locational_cost": _round(
+                metrics.locational_cost(algorithm1.desired_positions[:, :dim], pts, targets.intensity)
+            ),
+            "max_moved_m": _round(
+                float(
+                    np.hypot(*(plan.desired_positions[:, :2] - algorithm1.desired_positions[:, :2]).T).max()
+                )
+            ),
+        }
+    return doc
 
 
-def plan_document(fleet: Fleet, plan: Plan, targets: Targets, elapsed_s: float) -> dict[str, Any]:
+def plan_document(
+    fleet: Fleet, plan: Plan, targets: Targets, elapsed_s: float, algorithm1: Plan | None = None
+) -> dict[str, Any]:
     """The whole ``gcs plan`` document."""
     return {
         "format": PLAN_FORMAT,
@@ -126,9 +200,50 @@ def plan_document(fleet: Fleet, plan: Plan, targets: Targets, elapsed_s: float) 
         "fleet_file": str(fleet.path),
         "mission": mission_section(fleet),
         "targets": targets_section(fleet, targets, plan),
-        "plan": plan_section(plan, targets, elapsed_s),
+        "plan": plan_section(plan, targets, elapsed_s, algorithm1),
         "agents": agents_section(plan),
     }
+
+
+def plan_notes(doc: dict[str, Any]) -> list[str]:
+    """What ``gcs plan`` and ``gcs simulate`` say of a plan beyond its summary line: the
+    followers moved clear of others, and plainly, where the separation cannot be kept."""
+    p = doc["plan"]
+    sep = p["separation"]
+    agents = {a["id"]: a for a in doc["agents"]}
+    notes = []
+    if sep["clear_m"] is None:
+        notes.append("the mission keeps no separation: the plan is Algorithm 1's own")
+    if sep["pushed"]:
+        moved = sorted(sep["pushed"], key=lambda i: -agents[i]["placement_moved_m"])
+        worst = agents[moved[0]]
+        notes.append(
+            f"{len(moved)} follower(s) placed {sep['clear_m']:g} m clear of agents ranked before them "
+            f"(Algorithm 1 put them closer); the largest move {worst['placement_moved_m']:.2f} m "
+            f"(agent {worst['id']}, clear of agent {worst['clear_of']})"
+        )
+    for agent in sep["blocked"]:
+        a = agents[agent]
+        notes.append(
+            f"WARNING: agent {agent}'s zone has no point {sep['clear_m']:g} m clear of the agents ranked before it: "
+            f"it is planned {a['clear_of_m']:.2f} m from agent {a['clear_of']}; the separation keeps them apart, "
+            "so the fleet cannot settle at this plan"
+        )
+    if sep["pairs_below_clear"] and not sep["blocked"]:
+        a, b, d = sep["pairs_below_clear"][0]
+        notes.append(
+            f"WARNING: {len(sep['pairs_below_clear'])} pair(s) of desired positions under {sep['clear_m']:g} m "
+            f"(closest: agents {a} and {b}, {d:.2f} m)"
+        )
+    if p["regenerated"]:
+        by_reason: dict[str, list[int]] = {}
+        for entry in p["regenerated"]:
+            by_reason.setdefault(entry["reason"].split(" (")[0], []).append(entry["agent"])
+        parts = [
+            f"{reason}: agents {', '.join(str(a) for a in ids)}" for reason, ids in sorted(by_reason.items())
+        ]
+        notes.append(f"{len(p['regenerated'])} zone(s) regenerated ({'; '.join(parts)})")
+    return notes
 
 
 def flight_section(plan: Plan, flight: Flight, targets: Targets, rate_hz: float) -> dict[str, Any]:
@@ -203,10 +318,16 @@ def flight_agents(plan: Plan, flight: Flight, agents: list[dict[str, Any]]) -> N
 
 
 def simulate_document(
-    fleet: Fleet, plan: Plan, targets: Targets, plan_elapsed_s: float, flight: Flight, rate_hz: float
+    fleet: Fleet,
+    plan: Plan,
+    targets: Targets,
+    plan_elapsed_s: float,
+    flight: Flight,
+    rate_hz: float,
+    algorithm1: Plan | None = None,
 ) -> dict[str, Any]:
     """The whole ``gcs simulate`` document."""
-    doc = plan_document(fleet, plan, targets, plan_elapsed_s)
+    doc = plan_document(fleet, plan, targets, plan_elapsed_s, algorithm1)
     doc["format"] = SIMULATE_FORMAT
     flight_agents(plan, flight, doc["agents"])
     doc["flight"] = flight_section(plan, flight, targets, rate_hz)

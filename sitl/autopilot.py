@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from covernet.shaping import shape
 from sitl.params import ParamTable
 
 STABILIZE = mavlink2.COPTER_MODE_STABILIZE
@@ -67,19 +68,6 @@ GROUND_M = 0.05
 LAND_DETECT_S = 0.5  # on the ground this long (armed, not taking off): landed
 #: Largest accepted coordinate of a guided target, metres.
 MAX_TARGET_M = 10_000.0
-
-
-#: Guided target shaping: the square-root controller's gain (1/s) near the target, and the share
-#: of WPNAV_ACCEL its braking curve plans with (the rest absorbs the velocity slew's lag).
-SHAPE_GAIN = 2.0
-SHAPE_MARGIN = 0.7
-
-
-def _sqrt_controller(error: np.ndarray, gain: float, accel: np.ndarray) -> np.ndarray:
-    """ArduPilot's square-root controller: ``gain * error`` near the target, the braking curve
-    ``sqrt(2 accel (error - accel / (2 gain^2)))`` further out; ``error`` >= 0."""
-    knee = accel / gain**2
-    return np.where(error <= knee, gain * error, np.sqrt(np.maximum(2.0 * accel * (error - knee / 2.0), 0.0)))
 
 
 @dataclass(frozen=True)
@@ -417,37 +405,17 @@ class Autopilot:
         more than the airframe can give. WPNAV_ACCEL = 0 hands the raw target to the law.
         """
         p = self.params
-        accel = p["WPNAV_ACCEL"][rows] / 100.0
-        raw = accel <= 0
-        sp = self.setpoint[rows]
-        vel = self.setpoint_vel[rows]
-        err = target - sp
-        a = np.where(raw, 1.0, accel)
-        v_xy = p["WPNAV_SPEED"][rows] / 100.0
-        v_up = p["WPNAV_SPEED_UP"][rows] / 100.0
-        v_dn = p["WPNAV_SPEED_DN"][rows] / 100.0
-        d_xy = np.hypot(err[:, 0], err[:, 1])
-        want_xy = np.minimum(v_xy, _sqrt_controller(d_xy, SHAPE_GAIN, SHAPE_MARGIN * a)) / np.where(
-            d_xy > 0, d_xy, 1.0
+        nxt, vel, acc = shape(
+            self.setpoint[rows],
+            self.setpoint_vel[rows],
+            target,
+            feed_vel,
+            dt_s,
+            p["WPNAV_SPEED"][rows] / 100.0,
+            p["WPNAV_SPEED_UP"][rows] / 100.0,
+            p["WPNAV_SPEED_DN"][rows] / 100.0,
+            p["WPNAV_ACCEL"][rows] / 100.0,
         )
-        want = np.empty_like(err)
-        want[:, :2] = err[:, :2] * want_xy[:, None]
-        want_z = np.sign(err[:, 2]) * _sqrt_controller(np.abs(err[:, 2]), SHAPE_GAIN, SHAPE_MARGIN * a)
-        want[:, 2] = np.clip(want_z, -v_dn, v_up)
-        want += feed_vel
-        change = want - vel
-        norm = np.linalg.norm(change, axis=1)
-        step = np.minimum(1.0, a * dt_s / np.where(norm > 0, norm, 1.0))
-        acc = change * (step / dt_s)[:, None]
-        vel = vel + acc * dt_s
-        nxt = sp + vel * dt_s
-        # arrive exactly: the last step lands on the target instead of overshooting it
-        close = np.linalg.norm(err, axis=1) <= np.linalg.norm(vel, axis=1) * dt_s + 1e-9
-        nxt[close] = target[close]
-        vel[close] = feed_vel[close]
-        acc[close | raw] = 0.0
-        nxt[raw] = target[raw]
-        vel[raw] = feed_vel[raw]
         self.setpoint[rows] = nxt
         self.setpoint_vel[rows] = vel
         self.setpoint_acc[rows] = acc

@@ -69,7 +69,11 @@ class Sitl:
         f = self.fleet
         targets = f.targets(self.options.targets_override)
         world = World(
-            targets, f.mission.dim, f.mission.regeneration_sigma_m, f.mission.regeneration_resolution
+            targets,
+            f.mission.dim,
+            f.mission.regeneration_sigma_m,
+            f.mission.regeneration_resolution,
+            f.mission.epsilon,
         )
         self.session = open_client(
             f.zenoh.router,
@@ -81,7 +85,7 @@ class Sitl:
         sep = f.mission.separation
         if sep is not None:
             ids = [v.agent_id for v in f.vehicles]
-            self.proximity = ProximityService(self.session, f.name, ids, sep.sense_m)
+            self.proximity = ProximityService(self.session, f.name, ids, sep)
         self.token = self.session.liveliness().declare_token(keys.alive(f.name, "sitl"))
         log.info("world sensor: %d targets (%s) behind %s", len(targets), targets.name, self.sensor.key)
 

@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 
 from covernet import geometry
 from covernet.regeneration import Regenerator
+from covernet.separation import SeparationParams, report_radius_m, reported_pairs
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 from fleet import keys
@@ -31,18 +32,24 @@ class World:
         targets: the world's targets.
         dim: the mission's dimension (2: the zone test uses the horizontal plane).
         sigma_m, resolution: of the regeneration answered for an empty zone.
+        epsilon: the mission's weight bound: a zone whose targets all lie within it of a face
+            (:func:`covernet.geometry.counted`) counts none, and is regenerated.
     """
 
-    def __init__(self, targets: Targets, dim: int, sigma_m: float = 2.0, resolution: int = 6) -> None:
+    def __init__(
+        self, targets: Targets, dim: int, sigma_m: float = 2.0, resolution: int = 6, epsilon: float = 1e-3
+    ) -> None:
         self.targets = targets
         self.dim = dim
+        self.epsilon = epsilon
         pts = planar(targets.positions, dim)
         self.index = TargetIndex(pts, targets.intensity)
         self.regenerator = Regenerator(pts, targets.intensity, sigma_m, resolution)
 
     def sense(self, query: ZoneQuery) -> ZoneTargets:
-        """The targets in a zone (widened by its margin); for a zone that holds none, the
-        regenerated targets of the zone itself, flagged as such.
+        """The targets in a zone (widened by its margin); for a zone that holds none (or, asked
+        for the zone itself, counts none: only targets on its boundary), the regenerated
+        targets of the zone itself, flagged as such.
 
         Raises:
             CodecError: a zone of the wrong dimension.
@@ -54,7 +61,12 @@ class World:
             )
         wide = query.widened()
         hits = self.index.query(wide[None])
-        if len(hits.index):
+        # asked for the zone itself (its follower found none inside): targets only on its
+        # boundary count for no zone, so the answer is the regeneration, as in the plan
+        counts = len(hits.index) > 0 and (
+            query.margin_m > 0 or geometry.counted(hits.coords, self.epsilon).any()
+        )
+        if counts:
             idx = np.sort(hits.index)
             return ZoneTargets(self.targets.positions[idx], self.targets.intensity[idx], False)
         if geometry.degenerate(zone[None])[0]:
@@ -153,25 +165,28 @@ def level_pairs(
 
 
 class ProximityService:
-    """Every vehicle's proximity sensor (an ADS-B In or Remote ID receiver, a detect-and-avoid
-    radar): ``world/nearby/<id>`` carries the vehicles within ``sense_m`` horizontally and
-    ``band_m`` vertically of agent ``id``, published while it has any, and once empty when the last one leaves.
+    """Every vehicle's proximity sensor (an ADS-B In or Remote ID receiver): ``world/nearby/<id>``
+    carries, with their ids, the vehicles within ``band_m`` vertically that can matter to agent
+    ``id`` at the two vehicles' speeds (:func:`covernet.separation.report_radius_m`: at least
+    ``NEAR_M``, at most the receiver's range ``sense_m``), published while it has any, and once
+    empty when the last one leaves.
 
     Args:
         session: an open Zenoh session.
         fleet_name: the fleet's name (the key prefix).
         agent_ids: ``(N,)`` the agent each vehicle index flies.
-        sense_m: horizontal range.
+        params: the mission's separation (its ranges, latency and braking).
         band_m: vertical band (vehicles above or below it do not share the altitude).
     """
 
     def __init__(
-        self, session, fleet_name: str, agent_ids: list[int], sense_m: float, band_m: float = 2.0
+        self, session, fleet_name: str, agent_ids: list[int], params: SeparationParams, band_m: float = 2.0
     ) -> None:
         self.session = session
         self.fleet_name = fleet_name
         self.agent_ids = agent_ids
-        self.sense_m = sense_m
+        self._ids = np.asarray(agent_ids, dtype=np.int64)
+        self.params = params
         self.band_m = band_m
         self.reports = 0
         self._publishers: dict[int, object] = {}
@@ -183,18 +198,24 @@ class ProximityService:
         Args:
             pos_m, vel_m_s: ``(N, 3)`` map frame; airborne: ``(N,)`` bool.
         """
-        a, b = level_pairs(pos_m, airborne, self.sense_m, self.band_m)
+        speed = np.hypot(vel_m_s[:, 0], vel_m_s[:, 1])
+        fastest = float(speed[airborne].max(initial=0.0))
+        radius = float(report_radius_m(self.params, fastest, fastest))
+        a, b = level_pairs(pos_m, airborne, radius, self.band_m)
+        a, b = reported_pairs(pos_m, vel_m_s, self.params, np.column_stack([a, b]))
         near: dict[int, list[int]] = {}
         for i, j in zip(a.tolist(), b.tolist(), strict=True):
             near.setdefault(i, []).append(j)
             near.setdefault(j, []).append(i)
         none = np.zeros((0, 3))
         for i, js in near.items():
-            self._put(self.agent_ids[i], Nearby(self.agent_ids[i], sim_time_s, pos_m[js], vel_m_s[js]))
+            reading = Nearby(self.agent_ids[i], sim_time_s, pos_m[js], vel_m_s[js], self._ids[js])
+            self._put(self.agent_ids[i], reading)
         # one empty reading when the last vehicle leaves, so that a bridge can tell "nobody
         # near" from a reading that is late
         for i in self._near_last - near.keys():
-            self._put(self.agent_ids[i], Nearby(self.agent_ids[i], sim_time_s, none, none), must_arrive=True)
+            empty = Nearby(self.agent_ids[i], sim_time_s, none, none, np.zeros(0, dtype=np.int64))
+            self._put(self.agent_ids[i], empty, must_arrive=True)
         self._near_last = set(near)
         self.reports += len(near)
         return len(near)
