@@ -336,11 +336,11 @@ class Bridge:
         reading = self.nearby
         if mission is None or mission.separation is None or self.pos_m is None:
             return setpoint
+        now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * self.pace.rate()
         if reading is None or len(reading.pos_m) == 0:
             # the sensor publishes while someone is near and once empty when the last one
             # leaves: an empty reading stays true however old it is
             return setpoint if self._holding() else limit_speed(setpoint, self.pos_m, mission.separation)
-        now_sim_s = self.sim_time_s + max(now_wall - self.position_wall, 0.0) * self.pace.rate()
         age_s = now_sim_s - reading.sim_time_s
         own_age_s = min(now_sim_s - self.sim_time_s, NEARBY_HOLD_S)
         pos_m = self.pos_m + self.vel_m_s * own_age_s
@@ -563,7 +563,8 @@ class Bridge:
     def _earlier_xy(self, nbr: np.ndarray) -> np.ndarray | None:
         """``(M, 2)`` where the agents ranked before this follower that it knows of will be in
         ``placement.YIELD_LEAD_S`` (its in-neighbours, and those its proximity sensor reports
-        within the clearance's range), for the placement; None without a clearance."""
+        within ``near_m``), for the placement (which keeps those within reach of its zone's
+        centroid); None without a clearance."""
         clear = self.clearance
         if clear is None or self.pos_m is None:
             return None
@@ -575,7 +576,7 @@ class Bridge:
             earlier = np.array(
                 [self.rank.get(int(j), (1 << 30, int(j))) < me for j in reading.ids], dtype=bool
             )
-            near = np.hypot(*(reading.pos_m[:, :2] - self.pos_m[:2]).T) <= clear.sense_m
+            near = np.hypot(*(reading.pos_m[:, :2] - self.pos_m[:2]).T) <= clear.near_m
             keep = earlier & near
             if keep.any():
                 parts.append(placement.ahead(reading.pos_m[keep, :2], reading.vel_m_s[keep, :2]))

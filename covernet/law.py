@@ -72,7 +72,7 @@ class FollowerLaw:
         normalization: the centroid's form, ``"weighted"`` or ``"count"`` (the mission's, as
             the plan's).
         clear_m: keep the setpoint this far from the agents ranked before the follower (the
-            plan's clearance; None: no placement).
+            plan's clearance; None: no placement), of those within ``reach_m`` of its centroid.
     """
 
     def __init__(
@@ -82,6 +82,7 @@ class FollowerLaw:
         solver: str = "osqp",
         normalization: str = "weighted",
         clear_m: float | None = None,
+        reach_m: float = placement.Clearance(1.0).reach_m,
     ) -> None:
         if solver not in ("osqp", "closed"):
             raise ValueError("solver must be 'osqp' or 'closed'")
@@ -89,6 +90,7 @@ class FollowerLaw:
             raise ValueError("normalization must be 'weighted' or 'count'")
         self.normalization = normalization
         self.clear_m = clear_m if dim == 2 else None
+        self.reach_m = reach_m
         self.dim = dim
         self.epsilon = float(epsilon)
         self.solver = solver
@@ -167,6 +169,7 @@ class FollowerLaw:
         if self.clear_m is not None and earlier_xy is not None and len(earlier_xy):
             spot = w @ zone
             others = np.asarray(earlier_xy, dtype=float).reshape(-1, 2)
+            others = others[((others - centroid) ** 2).sum(axis=1) <= self.reach_m**2]
             if (((others - spot) ** 2).sum(axis=1) < self.clear_m**2).any():
                 where = placement.place(centroid, zone, self.epsilon, others, self.clear_m)
                 placed = where.state
@@ -196,7 +199,8 @@ class FleetLaw:
         epsilon: lower bound on the weights.
         normalization: the centroid's form (``"weighted"`` or ``"count"``).
         clearance: place each follower clear of the agents ranked before it that it can know of
-            (its in-neighbours, and those within ``sense_m`` of it), as the plan does; None: no
+            (its in-neighbours, and those its sensor reports within ``near_m`` of it) within
+            ``reach_m`` of its zone's centroid, as the plan does; None: no
             placement.
     """
 
@@ -292,9 +296,12 @@ class FleetLaw:
             me = first + f
             if not frames[2][f] or not any(self.rank[j + 1] < self.rank[me] for j in near):
                 continue
-            seen = set(tree.query_ball_point(xy[me - 1], clear.sense_m))
+            # what it knows of: its in-neighbours and what its sensor reports at rest; of those,
+            # the ones within reach of its centroid
+            seen = set(tree.query_ball_point(xy[me - 1], clear.near_m))
             seen.update(int(j) - 1 for j in net.in_neighbours[f])
-            earlier = [j for j in seen if self.rank[j + 1] < self.rank[me]]
+            reach = set(ahead_tree.query_ball_point(centroid[f], clear.reach_m))
+            earlier = [j for j in seen & reach if self.rank[j + 1] < self.rank[me]]
             where = placement.place(centroid[f], zones[f], self.epsilon, ahead[earlier], clear.clear_m)
             lam = geometry.barycentric(where.point[None], frames[0][f : f + 1], frames[1][f : f + 1])[0]
             lam = np.clip(lam, self.epsilon, None)

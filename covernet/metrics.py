@@ -43,29 +43,43 @@ class Separation:
     agent_b: int
 
 
-def min_separation(t_s: np.ndarray, positions: np.ndarray, horizontal: bool = False) -> Separation:
-    """Smallest distance between two agents over time.
+#: Agents within this of each other's altitude are at one level (covernet.separation.BAND_M).
+LEVEL_BAND_M = 2.0
+
+
+def min_separation(
+    t_s: np.ndarray, positions: np.ndarray, horizontal: bool = False, band_m: float = LEVEL_BAND_M
+) -> Separation:
+    """Smallest distance between two agents over time (horizontally: among each agent's 7
+    nearest, exact for up to 8 agents and wherever the fleet flies at one level).
 
     Args:
         t_s: ``(T,)``; positions: ``(T, N, 3)``.
-        horizontal: measure in the x, y plane only.
+        horizontal: measure in the x, y plane only, between agents at one level (within
+            ``band_m`` of each other's altitude), as the sitl's ground truth does.
 
     Returns:
         The :class:`Separation` (agent ids 1-based).
     """
     best = Separation(float("inf"), float("nan"), 0, 0)
     cols = 2 if horizontal else 3
+    n = positions.shape[1]
+    k_near = min(n, 8)
     for k in range(len(t_s)):
         pts = positions[k, :, :cols]
         if len(pts) < 2:
             break
-        dist, idx = cKDTree(pts).query(pts, k=2)
-        j = int(np.argmin(dist[:, 1]))
-        if dist[j, 1] < best.distance_m:
-            # coincident agents tie at 0: the "second nearest" may be the point itself
-            other = int(idx[j, 1]) if int(idx[j, 1]) != j else int(idx[j, 0])
-            a, b = sorted((j + 1, other + 1))
-            best = Separation(float(dist[j, 1]), float(t_s[k]), a, b)
+        dist, idx = cKDTree(pts).query(pts, k=k_near)
+        # coincident agents tie at 0: a point may come back as its own neighbour
+        dist = np.where(idx == np.arange(len(pts))[:, None], np.inf, dist)
+        if horizontal:
+            z = positions[k, :, 2]
+            dist = np.where(np.abs(z[idx] - z[:, None]) <= band_m, dist, np.inf)
+        flat = int(np.argmin(dist))
+        j, c = divmod(flat, dist.shape[1])
+        if dist[j, c] < best.distance_m:
+            a, b = sorted((j + 1, int(idx[j, c]) + 1))
+            best = Separation(float(dist[j, c]), float(t_s[k]), a, b)
     return best
 
 

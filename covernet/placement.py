@@ -51,8 +51,10 @@ YIELD_LEAD_S = 0.5
 PUSH_SLACK_M = 1e-6
 #: Feasibility tolerance of a candidate point, metres.
 TOL_M = 1e-9
-#: Lattice resolution of the stand-in search in a blocked zone.
+#: Lattice resolution of the stand-in search in a blocked zone, and how many times it is
+#: refined around its best point.
 BLOCKED_LATTICE = 16
+BLOCKED_REFINE = 3
 
 
 @dataclass(frozen=True)
@@ -63,12 +65,21 @@ class Clearance:
     Attributes:
         clear_m: every follower's point keeps this far (horizontally) from every agent ranked
             before it (``min_m + margin_m`` of the separation).
-        sense_m: the proximity sensor's range: in flight a follower knows the agents ranked
-            before it that lie this near (and its in-neighbours), so the planner uses the same.
+        reach_m: the agents ranked before a follower that it keeps clear of are those within
+            this of its zone's centroid (``PLACE_REACH_M``); in flight, of those, the ones its
+            in-neighbours and its proximity sensor (at least ``near_m`` around it) tell it of.
+        near_m: how far around a vehicle at rest its proximity sensor always reports.
     """
 
     clear_m: float
-    sense_m: float
+    reach_m: float = 6.0
+    near_m: float = 10.0
+
+    def confirmed(self, moved_m: float) -> bool:
+        """Whether a follower placed ``moved_m`` from its centroid still has every agent within
+        ``reach_m`` of the centroid in its sensor's range there (so the flight places it where
+        the plan does), and every other one at least ``clear_m`` away."""
+        return moved_m <= min(self.near_m - self.reach_m, self.reach_m - self.clear_m)
 
 
 @dataclass(frozen=True)
@@ -185,12 +196,27 @@ def _blocked(
     candidates: np.ndarray,
     others: np.ndarray,
 ) -> Placement:
-    """No clear point: the point of the zone farthest from ``others`` (nearest the goal on ties)."""
-    lattice = _lattice(poly)
-    pool = np.vstack([lattice, candidates[(candidates @ normals.T <= offsets + TOL_M).all(axis=1)]])
-    d = np.sqrt(((pool[:, None, :] - others[None]) ** 2).sum(-1)).min(axis=1)
-    top = d >= d.max() - 1e-9
-    pick = pool[top][np.argmin(((pool[top] - goal) ** 2).sum(axis=1))]
+    """No clear point: the point of the zone farthest from ``others`` (nearest the goal on ties),
+    searched on a lattice of the zone and refined twice around its best point."""
+
+    def clearance(points: np.ndarray) -> np.ndarray:
+        return np.sqrt(((points[:, None, :] - others[None]) ** 2).sum(-1)).min(axis=1)
+
+    inside = (candidates @ normals.T <= offsets + TOL_M).all(axis=1)
+    pool = np.vstack([_lattice(poly), candidates[inside]])
+    step = float(np.ptp(poly, axis=0).max()) / BLOCKED_LATTICE
+    for _ in range(BLOCKED_REFINE):
+        d = clearance(pool)
+        top = pool[d >= d.max() - 1e-9]
+        best = top[np.argmin(((top - goal) ** 2).sum(axis=1))]
+        offsets_grid = np.linspace(-step, step, 9)
+        local = best + np.array([[dx, dy] for dx in offsets_grid for dy in offsets_grid])
+        local = local[(local @ normals.T <= offsets + TOL_M).all(axis=1)]
+        pool = np.vstack([best[None], local])
+        step /= 4.0
+    d = clearance(pool)
+    top = pool[d >= d.max() - 1e-9]
+    pick = top[np.argmin(((top - goal) ** 2).sum(axis=1))]
     return _placement(pick, PLACED_BLOCKED, others)
 
 

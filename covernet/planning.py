@@ -270,10 +270,6 @@ def plan(
     )
 
 
-#: Rounds of the planner's search for the agents a follower's sensor sees from its own point.
-SENSED_ROUNDS = 8
-
-
 def _keep_clear(
     network: Network,
     rows: np.ndarray,
@@ -290,10 +286,9 @@ def _keep_clear(
     nearest_m: np.ndarray,
 ) -> None:
     """Place one layer's followers (rows ``rows``, in id order) clear of the agents ranked before
-    them: the leaders, every earlier layer and this layer's lower ids. Updates ``w`` and
-    ``position`` (this layer's, ``(Z, n+1)`` and ``(Z, 3)``) and the placement records in
-    place. Each follower sees, as in flight, the agents ranked before it within ``sense_m`` of
-    its own point (searched from its centroid, then from where it is placed, until stable)."""
+    them (the leaders, every earlier layer and this layer's lower ids) within ``reach_m`` of each
+    one's centroid, as in flight. Updates ``w`` and ``position`` (this layer's, ``(Z, n+1)`` and
+    ``(Z, 3)``) and the placement records in place."""
     first = network.first_follower
     layer = int(network.layer[first + rows[0]])
     earlier_rows = np.flatnonzero(network.layer[first:] < layer)
@@ -303,27 +298,14 @@ def _keep_clear(
     layer_ids: list[int] = []
     for z, row in enumerate(rows):
         if ok[z]:
-            zone = nbr_pos[z, :, :2]
-            result = None
-            spot = position[z, :2]
-            seen: set[int] = set()
-            seen_layer: set[int] = set()
-            for _ in range(SENSED_ROUNDS):
-                # the agents its sensor sees from where it is placed (kept as the point moves,
-                # so that the point ends clear of every one it saw on the way)
-                grew = len(seen) + len(seen_layer)
-                seen.update(tree.query_ball_point(spot, clear.sense_m))
-                seen_layer.update(np.flatnonzero(np.hypot(*(layer_xy - spot).T) <= clear.sense_m).tolist())
-                if len(seen) + len(seen_layer) == grew and result is not None:
-                    break
-                near = np.array(sorted(seen), dtype=np.int64)
-                near_layer = np.array(sorted(seen_layer), dtype=np.int64)
-                others = np.vstack([desired[before[near], :2], layer_xy[near_layer]])
-                who = np.concatenate([before[near] + 1, np.asarray(layer_ids, dtype=np.int64)[near_layer]])
-                result = placement.place(centroid[z], zone, epsilon, others, clear.clear_m)
-                spot = result.point
+            goal = centroid[z]
+            near = np.array(tree.query_ball_point(goal, clear.reach_m), dtype=np.int64)
+            near_layer = np.flatnonzero(np.hypot(*(layer_xy - goal).T) <= clear.reach_m)
+            others = np.vstack([desired[before[near], :2], layer_xy[near_layer]])
+            who = np.concatenate([before[near] + 1, np.asarray(layer_ids, dtype=np.int64)[near_layer]])
+            result = placement.place(goal, nbr_pos[z, :, :2], epsilon, others, clear.clear_m)
             if result.state != placement.PLACED_CLEAR:
-                frame = geometry.frame_of(zone)
+                frame = geometry.frame_of(nbr_pos[z, :, :2])
                 lam = geometry.barycentric(result.point[None], frame[0][None], frame[1][None])[0]
                 w[z] = np.clip(lam, epsilon, None) / np.clip(lam, epsilon, None).sum()
                 position[z] = w[z] @ nbr_pos[z]

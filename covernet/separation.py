@@ -60,11 +60,19 @@ RIGHT_HAND_TURN_RAD = math.radians(90.0)
 TURN_REACH_M = 4.0
 
 
-#: Vehicles this near are always reported, whatever their speeds (the range at rest, and the
-#: one the placement counts on: :func:`clearance_of`).
-NEAR_M = 8.0
+#: Vehicles this near are always reported, whatever their speeds (the range at rest, which the
+#: placement counts on: :func:`clearance_of`).
+NEAR_M = 10.0
+#: A follower's placement keeps clear of the agents ranked before it within this of its zone's
+#: centroid (:class:`covernet.placement.Clearance`): a push up to ``NEAR_M - PLACE_REACH_M``
+#: leaves every one of them within the sensor's range at rest.
+PLACE_REACH_M = 6.0
 #: The share of ``margin_m`` the cell keeps at rest (the plan keeps all of it).
 REST_SHARE = 0.25
+#: Vehicles within this of each other's altitude share a level, metres: the proximity sensor
+#: reports them, the cells keep them apart, and the closest approach is judged among them (one
+#: taking off below another is not in its way).
+BAND_M = 2.0
 #: Reported this much farther than the stopping room needs, metres.
 REPORT_SLACK_M = 1.0
 
@@ -81,7 +89,8 @@ class SeparationParams:
     sense_m: the range of the vehicle's traffic receiver (ADS-B In, Remote ID), metres. Its
         reports keep the vehicles within :func:`report_radius_m` (those that can matter at the
         two vehicles' speeds, at least ``NEAR_M``), and the speed is capped at what the range
-        lets a vehicle stop from (:func:`range_speed_m_s`: 10.4 m/s for 60 m).
+        lets a vehicle stop from (:func:`range_speed_m_s`: 12.5 m/s for 80 m, above the
+        12.4 m/s the vehicles reach: WPNAV_SPEED and the tracking law's overshoot).
     max_speed_m_s: a lower cap on the speed a setpoint asks for, m/s (0: only the range's).
     """
 
@@ -89,7 +98,7 @@ class SeparationParams:
     margin_m: float = 0.4
     horizon_s: float = 0.3
     brake_m_s2: float = 2.5
-    sense_m: float = 60.0
+    sense_m: float = 80.0
     max_speed_m_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -121,25 +130,14 @@ class SeparationParams:
 def clearance_of(params: SeparationParams) -> Clearance:
     """The clearance the plan and the flight keep between the agents' points: the whole
     distance the separation keeps, from the agents reported at rest (``NEAR_M``)."""
-    return Clearance(params.min_m + params.margin_m, min(NEAR_M, params.sense_m))
+    near = min(NEAR_M, params.sense_m)
+    return Clearance(params.min_m + params.margin_m, min(PLACE_REACH_M, near), near)
 
 
 def stop_room_m(params: SeparationParams, speed_m_s: np.ndarray | float) -> np.ndarray | float:
     """What a vehicle covers from ``speed_m_s`` before it stands: ``horizon_s`` of it, then
     braking at ``brake_m_s2``, metres."""
     return params.horizon_s * speed_m_s + np.square(speed_m_s) / (2.0 * params.brake_m_s2)
-
-
-def reach_m(params: SeparationParams, towards_m_s: np.ndarray) -> np.ndarray:
-    """How far a vehicle moving at ``towards_m_s`` (m/s, ``(M,)``, positive towards another)
-    comes that way before it stands: its stopping room (:func:`stop_room_m`) when closing;
-    when moving away, minus the distance it covers braking (it cannot turn back sooner)."""
-    towards = np.asarray(towards_m_s, dtype=float)
-    return np.where(
-        towards >= 0.0,
-        stop_room_m(params, np.maximum(towards, 0.0)),
-        -(towards**2) / (2.0 * params.brake_m_s2),
-    )
 
 
 def own_reach_m(params: SeparationParams, towards_m_s: np.ndarray, speed_m_s: float) -> np.ndarray:
@@ -149,13 +147,10 @@ def own_reach_m(params: SeparationParams, towards_m_s: np.ndarray, speed_m_s: fl
     whole velocity vector at ``brake_m_s2``, so while the velocity turns towards a setpoint that
     slides along a face, the part towards the other falls slower than ``brake_m_s2``: by at
     most ``u * |dv| / (2 brake_m_s2)`` of travel for a velocity change ``|dv|``, taken as twice
-    the speed (a turn to a new velocity as fast). Moving away, it keeps the room it leaves."""
-    towards = np.asarray(towards_m_s, dtype=float)
-    closing = np.maximum(towards, 0.0)
-    slewed = params.horizon_s * closing + closing * speed_m_s / params.brake_m_s2
-    return np.where(
-        towards >= 0.0, np.maximum(slewed, stop_room_m(params, closing)), reach_m(params, towards)
-    )
+    the speed (a turn to a new velocity as fast). Moving away: nothing (it is given no credit
+    for the room it leaves, since it may brake harder than ``brake_m_s2``)."""
+    closing = np.maximum(np.asarray(towards_m_s, dtype=float), 0.0)
+    return params.horizon_s * closing + closing * np.maximum(speed_m_s, closing) / params.brake_m_s2
 
 
 def report_radius_m(
@@ -216,8 +211,8 @@ def separate_one(
         holding: the setpoint is a fixed hold point the vehicle is braking to: only a pair
             already too close acts (pushed apart), since cutting a hold point made a vehicle
             in a crowd drift metres while the fleet held.
-        others_vel_m_s: ``(M, 3)`` their velocities (None: taken as closing as fast as this
-            agent, the plain half of the gap each).
+        others_vel_m_s: ``(M, 3)`` their velocities (None: each taken as closing as fast as
+            this agent, never as moving away).
 
     Returns:
         ``(3,)`` the setpoint to send (the law's when nobody is near); altitude unchanged.
@@ -225,9 +220,11 @@ def separate_one(
     out = np.array(setpoint_m, dtype=float) if holding else limit_speed(setpoint_m, pos_m, params)
     if len(others_pos_m) == 0:
         return out
-    rel = pos_m[None, :2] - np.asarray(others_pos_m, dtype=float)[:, :2]
+    others = np.asarray(others_pos_m, dtype=float)
+    rel = pos_m[None, :2] - others[:, :2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
-    near = dist <= params.sense_m
+    # a vehicle at another level (taking off, landing) is not in the way
+    near = (dist <= params.sense_m) & (np.abs(others[:, 2] - pos_m[2]) <= BAND_M)
     if not near.any():
         return out
     rel, dist = rel[near], dist[near]
@@ -236,14 +233,14 @@ def separate_one(
     vel = np.asarray(vel_m_s, dtype=float)[:2]
     own_reach = own_reach_m(params, -(away @ vel), float(np.hypot(*vel)))
     if others_vel_m_s is None:
-        their_reach = own_reach
+        their_reach = np.maximum(own_reach, 0.0)
     else:
         their_vel = np.asarray(others_vel_m_s, dtype=float)[near][:, :2]
-        their_reach = reach_m(params, (their_vel * away).sum(axis=1))
+        their_reach = stop_room_m(params, np.maximum((their_vel * away).sum(axis=1), 0.0))
     half_gap = (dist - params.rest_m) / 2.0
     # the gap beyond the distance kept is shared half and half, less what each vehicle comes
-    # towards the other before it can stand: its own stopping room, and the other's (or the
-    # room the other leaves as it moves away, which it cannot take back before it stands)
+    # towards the other before it can stand: its own stopping room and the other's (one moving
+    # away is given no credit for it: it may brake harder than brake_m_s2)
     limit = half_gap - (own_reach + their_reach) / 2.0
     # braking points already too close (closing too fast for the gap): a setpoint where the
     # vehicle is brakes it as hard as its autopilot can, one further back would only fly it
@@ -360,5 +357,5 @@ def reported_pairs(
         return empty, empty
     a, b = candidates[:, 0], candidates[:, 1]
     d = np.hypot(*(pos_m[a, :2] - pos_m[b, :2]).T)
-    keep = d <= report_radius_m(params, speed[a], speed[b])
+    keep = (d <= report_radius_m(params, speed[a], speed[b])) & (np.abs(pos_m[a, 2] - pos_m[b, 2]) <= BAND_M)
     return a[keep], b[keep]

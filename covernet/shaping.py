@@ -23,17 +23,17 @@ SHAPE_MARGIN = 0.7
 
 @dataclass(frozen=True)
 class ShapeLimits:
-    """ArduCopter's defaults (WPNAV_SPEED 1000 cm/s, WPNAV_SPEED_UP 250, WPNAV_SPEED_DN 150,
-    WPNAV_ACCEL 250 cm/s²), in m/s and m/s²."""
+    """The shaping limits, m/s and m/s²: WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN and
+    WPNAV_ACCEL, ArduCopter's defaults but for the acceleration (ArduCopter's 2.5 m/s²)."""
 
     speed_xy_m_s: float = 10.0
     speed_up_m_s: float = 2.5
     speed_dn_m_s: float = 1.5
-    accel_m_s2: float = 2.5
+    accel_m_s2: float = 5.0
 
 
-#: ArduCopter's default limits.
-ARDUCOPTER = ShapeLimits()
+#: The sitl's vehicles' limits (its WPNAV_* defaults, sitl/params.py), which the dry run flies.
+VEHICLE = ShapeLimits()
 
 
 def sqrt_controller(error: np.ndarray, gain: float, accel: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from covernet.law import FleetLaw
 from covernet.network import Network
 from covernet.regeneration import Regenerator
 from covernet.separation import SeparationParams, clearance_of, separate_fleet
-from covernet.shaping import ARDUCOPTER, ShapeLimits, shape
+from covernet.shaping import VEHICLE, ShapeLimits, shape
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 
@@ -65,7 +65,7 @@ def simulate(
     follower_gains: Gains | None = None,
     separation: SeparationParams | None = None,
     normalization: str = "weighted",
-    shaping: ShapeLimits | None = ARDUCOPTER,
+    shaping: ShapeLimits | None = VEHICLE,
     physics_rate_hz: float = PHYSICS_RATE_HZ,
 ) -> Flight:
     """Fly the fleet in process, with no network.

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from covernet.planning import Plan
-from covernet.shaping import ARDUCOPTER
+from covernet.shaping import VEHICLE
 from covernet.simulate import Flight, simulate
 from covernet.targets import Targets
 from fleet.fleetfile import Fleet, load
@@ -20,7 +20,7 @@ from gcs.mission import plan_for
 from gcs.progress import Progress
 
 #: ``gcs simulate --vehicle-model``: the autopilot's target shaping of each.
-VEHICLE_MODELS = {"arducopter": ARDUCOPTER, "paper": None}
+VEHICLE_MODELS = {"arducopter": VEHICLE, "paper": None}
 
 #: The agents of the paper's Fig. 6 and Fig. 7.
 PAPER_AGENTS = (13, 45, 51)
@@ -108,7 +108,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         m.setpoint_rate_hz,
         plan_for(fleet, targets, keep_clear=False),
     )
-    doc["flight"]["vehicle_model"] = args.vehicle_model
+    doc["vehicle_model"] = args.vehicle_model
     report.write_json(doc, args.json)
     f = doc["flight"]
     progress.done(f"{f['duration_s']:.1f} s of flight, {f['real_time_factor']:.0f}x real time")
@@ -226,9 +226,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=sorted(VEHICLE_MODELS),
         default="arducopter",
         help=(
-            "arducopter (default): each autopilot shapes its target as ArduCopter does (10 m/s, 2.5 m/s²), as the "
-            "sitl's vehicles do and as the separation assumes; paper: the paper's 4th-order loop on the raw "
-            "setpoint (no speed or acceleration limit, up to ~28 m/s; the separation's guarantees do not hold)"
+            "arducopter (default): each autopilot shapes its target as ArduCopter's position controller does, "
+            "with the sitl's limits (10 m/s, 5 m/s²), as the sitl's vehicles do and as the separation assumes; "
+            "paper: the paper's 4th-order loop on the raw setpoint (no speed or acceleration limit, up to ~28 m/s; "
+            "the separation's guarantees do not hold)"
         ),
     )
     s.add_argument(

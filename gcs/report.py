@@ -163,11 +163,20 @@ def plan_section(
     closest_m, pair, below = closest_pairs(plan.desired_positions[:, :2], below_m - 1e-9)
     doc["separation"] = {
         "clear_m": None if clear is None else clear.clear_m,
-        "sense_m": None if clear is None else clear.sense_m,
+        "reach_m": None if clear is None else clear.reach_m,
         "min_pair_m": _round(closest_m),
         "min_pair": pair,
         "pairs_below_clear": below,
         "pushed": [int(i) for i in ids[codes == placement.PLACED_PUSHED]],
+        # pushed farther than the sensor can confirm at rest: the flight may place it elsewhere
+        "unconfirmed": [
+            int(ids[r])
+            for r in np.flatnonzero(codes == placement.PLACED_PUSHED)
+            if clear is not None
+            and not clear.confirmed(
+                float(np.hypot(*(plan.desired_positions[ids[r] - 1, :2] - plan.centroid_positions[r, :2])))
+            )
+        ],
         "blocked": [int(i) for i in ids[codes == placement.PLACED_BLOCKED]],
         "guaranteed": clear is not None and not below,
     }
@@ -228,6 +237,12 @@ def plan_notes(doc: dict[str, Any]) -> list[str]:
             f"WARNING: agent {agent}'s zone has no point {sep['clear_m']:g} m clear of the agents ranked before it: "
             f"it is planned {a['clear_of_m']:.2f} m from agent {a['clear_of']}; the separation keeps them apart, "
             "so the fleet cannot settle at this plan"
+        )
+    for agent in sep["unconfirmed"]:
+        a = agents[agent]
+        notes.append(
+            f"WARNING: agent {agent} is placed {a['placement_moved_m']:.2f} m from its zone's centroid, farther "
+            "than its proximity sensor can confirm at rest: the fleet may not settle exactly at this plan"
         )
     if sep["pairs_below_clear"] and not sep["blocked"]:
         a, b, d = sep["pairs_below_clear"][0]

@@ -12,6 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from covernet.shaping import VEHICLE
+
+#: Centimetres in a metre (ArduPilot's WPNAV_* are in cm/s and cm/s²).
+_CM = 100.0
+
 
 @dataclass(frozen=True)
 class ParamSpec:
@@ -49,17 +54,33 @@ SPECS: tuple[ParamSpec, ...] = (
         "FENCE_ACTION", 1, 0, 4, _I8, "on breach: 0 report, 1 RTL (LAND if close to home), 2 LAND, 4 BRAKE"
     ),
     ParamSpec("FENCE_MARGIN", 2, 1, 10, _F, "m: distance inside a fence at which RTL ends its climb"),
-    ParamSpec("WPNAV_SPEED", 1000, 20, 2000, _F, "cm/s: horizontal speed of guided targets and RTL"),
-    ParamSpec("WPNAV_SPEED_UP", 250, 10, 1000, _F, "cm/s: climb speed (takeoff, RTL climb)"),
+    ParamSpec(
+        "WPNAV_SPEED",
+        _CM * VEHICLE.speed_xy_m_s,
+        20,
+        2000,
+        _F,
+        "cm/s: horizontal speed of guided targets and RTL",
+    ),
+    ParamSpec(
+        "WPNAV_SPEED_UP", _CM * VEHICLE.speed_up_m_s, 10, 1000, _F, "cm/s: climb speed (takeoff, RTL climb)"
+    ),
     ParamSpec(
         "WPNAV_ACCEL",
-        500,
+        _CM * VEHICLE.accel_m_s2,
         0,
         2000,
         _F,
         "cm/s/s: guided target shaping (0: the raw target; ArduCopter's default 250)",
     ),
-    ParamSpec("WPNAV_SPEED_DN", 150, 10, 500, _F, "cm/s: descent speed above the final landing stage"),
+    ParamSpec(
+        "WPNAV_SPEED_DN",
+        _CM * VEHICLE.speed_dn_m_s,
+        10,
+        500,
+        _F,
+        "cm/s: descent speed above the final landing stage",
+    ),
     ParamSpec("LAND_SPEED", 50, 30, 200, _F, "cm/s: final descent speed"),
     ParamSpec("LAND_ALT_LOW", 1000, 100, 10000, _F, "cm: below this the descent slows to LAND_SPEED"),
     ParamSpec("RTL_ALT", 1500, 200, 8000, _F, "cm: RTL climbs to at least this before returning"),

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from covernet import geometry
 from covernet.regeneration import Regenerator
-from covernet.separation import SeparationParams, report_radius_m, reported_pairs
+from covernet.separation import BAND_M, SeparationParams, report_radius_m, reported_pairs
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 from fleet import keys
@@ -180,7 +180,12 @@ class ProximityService:
     """
 
     def __init__(
-        self, session, fleet_name: str, agent_ids: list[int], params: SeparationParams, band_m: float = 2.0
+        self,
+        session,
+        fleet_name: str,
+        agent_ids: list[int],
+        params: SeparationParams,
+        band_m: float = BAND_M,
     ) -> None:
         self.session = session
         self.fleet_name = fleet_name

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from covernet.separation import SeparationParams, range_speed_m_s
 from covernet.targets import builtin, write_csv
 
 REPO = Path(__file__).resolve().parent.parent
@@ -49,11 +50,17 @@ def test_plan_writes_the_issue_shape(tmp_path: Path) -> None:
 def test_simulate_converges_and_plots(tmp_path: Path) -> None:
     out = tmp_path / "sim.json"
     plots = tmp_path / "plots"
-    proc = gcs("simulate", "--json", str(out), "--plot", str(plots), "--duration-s", "20")
+    proc = gcs("simulate", "--json", str(out), "--plot", str(plots), "--duration-s", "25")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
     flight = doc["flight"]
-    assert flight["converged_0p1_s"] is not None and flight["converged_0p1_s"] <= 12.0
+    # ArduCopter-shaped vehicles (10 m/s, 5 m/s²) from the take-off grid: 14.6 s measured; they
+    # fly up to 12.4 m/s (WPNAV_SPEED and the tracking law's overshoot), within what the
+    # proximity sensor's range lets them stop from
+    assert doc["vehicle_model"] == "arducopter"
+    assert flight["converged_0p1_s"] is not None and flight["converged_0p1_s"] <= 19.0
+    assert flight["max_speed_m_s"] <= range_speed_m_s(SeparationParams())
+    assert flight["min_horizontal_separation_m"] >= 1.0
     assert flight["converged_0p5_s"] <= flight["converged_0p1_s"]
     assert flight["final_max_error_m"] < 0.1
     assert flight["weights"]["all_positive"]
@@ -64,6 +71,18 @@ def test_simulate_converges_and_plots(tmp_path: Path) -> None:
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     for agent in doc["agents"]:
         assert np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"])) < 0.1
+
+
+def test_the_paper_s_loop_converges_as_the_paper_says(tmp_path: Path) -> None:
+    """The paper's 4th-order loop on the raw setpoints (no autopilot limits): about 12 s."""
+    out = tmp_path / "paper.json"
+    proc = gcs("simulate", "--json", str(out), "--duration-s", "20", "--vehicle-model", "paper")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    flight = doc["flight"]
+    assert doc["vehicle_model"] == "paper"
+    assert flight["converged_0p1_s"] is not None and flight["converged_0p1_s"] <= 12.0
+    assert flight["max_speed_m_s"] > 13.0  # faster than the separation's physics keeps up with
 
 
 def test_targets_override_replaces_the_world(tmp_path: Path) -> None:

@@ -57,6 +57,13 @@ def test_round_trips() -> None:
     near = Nearby(7, 3.0, np.array([[1.0, 2.0, 10.0]]), np.array([[0.5, 0.0, 0.0]]))
     back = Nearby.decode(near.encode(), expected_id=7)
     assert np.allclose(back.pos_m, near.pos_m) and np.allclose(back.vel_m_s, near.vel_m_s)
+    assert back.ids is None  # a reading without ids (an older sitl): no placement from it
+    named = replace(near, ids=np.array([12]))
+    assert Nearby.decode(named.encode(), expected_id=7).ids.tolist() == [12]
+    for bad in ('"ids":[1,2]', '"ids":["12"]', '"ids":[true]', '"ids":[-1]', '"ids":3'):
+        payload = named.encode().decode().replace('"ids":[12]', bad).encode()
+        with pytest.raises(CodecError, match="ids"):
+            Nearby.decode(payload)
     m = mission_for(load(), 3, "coverage")
     assert m.separation == SeparationParams()
     assert Mission.decode(m.encode()) == m
@@ -66,6 +73,14 @@ def test_round_trips() -> None:
     doc = json.loads(m.encode())
     del doc["separation"]["max_speed_m_s"]
     assert Mission.decode(json.dumps(doc).encode()).separation == SeparationParams()
+    # the centroid's form travels with the mission (the plan's and the flight's are one)
+    assert m.centroid == "weighted" and "centroid" not in json.loads(m.encode())
+    counted = replace(m, centroid="count")
+    assert Mission.decode(counted.encode()).centroid == "count"
+    doc = json.loads(counted.encode())
+    doc["centroid"] = "median"
+    with pytest.raises(CodecError, match="centroid"):
+        Mission.decode(json.dumps(doc).encode())
 
 
 def test_the_gcs_loss_policy_travels_with_the_mission_and_a_bad_one_is_refused() -> None:

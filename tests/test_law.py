@@ -56,8 +56,11 @@ def test_decision_in_a_good_zone(solver: str) -> None:
     law = FollowerLaw(2, 1e-3, solver)
     d = law.decide(TRI, np.vstack([pts, outside]), np.concatenate([inten, [1.0, 1.0]]))
     assert d.state == STATE_OK and STATE_NAMES[d.state] == "ok"
-    assert d.zone_count == 50
-    np.testing.assert_allclose(d.centroid, inten @ pts / inten.sum())
+    # the targets that count: those whose every barycentric coordinate is at least epsilon
+    mine = geometry.counted(geometry.barycentric_in(pts, TRI[:, :2]), 1e-3)
+    assert 40 <= mine.sum() < 50  # a few of these 50 lie within epsilon of a face
+    assert d.zone_count == mine.sum()
+    np.testing.assert_allclose(d.centroid, inten[mine] @ pts[mine] / inten[mine].sum())
     np.testing.assert_allclose(d.weights, geometry.barycentric_in(d.centroid, TRI[:, :2])[0], atol=1e-7)
     np.testing.assert_allclose(d.setpoint, d.weights @ TRI)
     np.testing.assert_allclose(d.setpoint[:2], d.centroid, atol=1e-5)
@@ -279,6 +282,7 @@ def paper_flight(square57: Network, ellipse_targets: Targets) -> Flight:
         duration_s=20.0,
         rate_hz=20.0,
         follower_gains=gains_from_poles([-3.5] * 4),
+        shaping=None,  # the paper's loop as written
     )
 
 

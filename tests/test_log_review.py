@@ -18,7 +18,7 @@ from fleet.fleetfile import load
 from gcs import cli, logread, logreview
 from gcs.recorder import FlightRecorder, dry_run_mission
 
-DURATION_S = "8"
+DURATION_S = "16"  # the shaped vehicles of the 9-agent fleet settle in about 12 s
 
 
 def gcs(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:

@@ -90,16 +90,20 @@ def test_min_separation_horizontal() -> None:
     three_d = min_separation(t, pos)
     assert three_d.distance_m == pytest.approx(np.hypot(0.5, 4.0))
     assert (three_d.t_s, three_d.agent_a, three_d.agent_b) == (1.0, 1, 2)
-    flat = min_separation(t, pos, horizontal=True)
+    flat = min_separation(t, pos, horizontal=True, band_m=np.inf)
     assert flat.distance_m == pytest.approx(0.2)
     assert (flat.t_s, flat.agent_a, flat.agent_b) == (0.0, 1, 2)
+    # by default only agents at one level (within 2 m of each other's altitude) count
+    level = min_separation(t, pos, horizontal=True)
+    assert level.distance_m == pytest.approx(5.0)
+    assert (level.t_s, level.agent_a, level.agent_b) == (0.0, 1, 3)
 
 
 @pytest.mark.parametrize("horizontal", [False, True])
 def test_min_separation_of_coincident_agents(horizontal: bool) -> None:
     # agents 1 and 3 at one point (in 3-D, or stacked when measured horizontally)
     pos = np.array([[[5.0, 5.0, 10.0], [1.0, 1.0, 1.0], [5.0, 5.0, 10.0 + 5.0 * horizontal]]])
-    sep = min_separation(np.array([0.0]), pos, horizontal=horizontal)
+    sep = min_separation(np.array([0.0]), pos, horizontal=horizontal, band_m=np.inf)
     assert sep.distance_m == 0.0
     assert (sep.agent_a, sep.agent_b) == (1, 3)
 
@@ -178,3 +182,17 @@ def test_weight_error() -> None:
     err = weight_error(w, desired)
     assert err.shape == (2, 2)
     np.testing.assert_allclose(err, [[0.0, 0.5 - 1 / 3], [0.05, 0.0]], atol=1e-15)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 8), steps=st.integers(1, 6))
+def test_min_separation_at_one_level_brute_force(seed: int, n: int, steps: int) -> None:
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-5, 5, (steps, n, 3))
+    t = np.arange(steps) * 0.05
+    sep = min_separation(t, pos, horizontal=True, band_m=2.0)
+    d = np.linalg.norm(pos[:, :, None, :2] - pos[:, None, :, :2], axis=-1)
+    dz = np.abs(pos[:, :, None, 2] - pos[:, None, :, 2])
+    d[dz > 2.0] = np.inf
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    assert sep.distance_m == pytest.approx(d.min())

@@ -176,14 +176,17 @@ def test_plan_equals_direct_in_3d(seed: int) -> None:
     pts = rng.uniform(-10, 10, (20000, 3))
     pts = pts[np.abs(pts).sum(1) <= 10][:3000] + np.array([0.0, 0.0, 10.0])
     targets = Targets(pts, rng.uniform(0.2, 1.0, len(pts)))
-    for normalization in ("weighted", "count"):
-        hier = plan(net, targets, normalization)
-        assert (hier.zone_state == ZONE_OK).all()
-        assert hier.desired_weights.shape == (40, 4)
-        assert_same_plan(hier, plan_direct(net, targets, normalization))
-        check_barycentric(hier)
-    weighted = plan(net, targets)
-    assert (weighted.desired_weights > 0).all()
+    hier = plan(net, targets, "weighted")
+    assert (hier.zone_state == ZONE_OK).all()
+    assert hier.desired_weights.shape == (40, 4)
+    assert_same_plan(hier, plan_direct(net, targets, "weighted"))
+    check_barycentric(hier)
+    assert hier.min_desired_weight >= 1e-3
+    # the count form's points are projected onto the weights' bounds (what the QP flies), so a
+    # child zone can be a sliver that counts no target and is regenerated
+    counted = plan(net, targets, "count")
+    assert counted.min_desired_weight >= 1e-3 - 1e-12
+    check_barycentric(counted)
 
 
 def test_prebuilt_index_gives_the_same_plan(square57: Network, ellipse_targets: Targets) -> None:
@@ -203,8 +206,12 @@ def test_plan_accessors(square57: Network, ellipse_targets: Targets) -> None:
     np.testing.assert_allclose(rebuilt, p.position(41), atol=1e-9)
     assert p.min_desired_weight == pytest.approx(p.desired_weights.min())
     assert p.desired_zones().shape == (52, 3, 3)
-    # zone counts: the first layer's zones partition the targets (none lies on a sector edge here)
-    assert p.zone_counts[square57.layer_rows(1)].sum() == len(ellipse_targets)
+    # zone counts: the first layer's zones share out the targets, those within epsilon of a
+    # sector edge counting for neither zone (on the boundary, in both)
+    layer1 = square57.layer_rows(1)
+    assert p.zone_counts[layer1].sum() <= len(ellipse_targets)
+    assert p.zone_counts[layer1].sum() + p.boundary_counts[layer1].sum() >= len(ellipse_targets)
+    assert p.regeneration_reason(0) == ""
 
 
 def test_unknown_normalization(square57: Network, ellipse_targets: Targets) -> None:
@@ -312,7 +319,7 @@ def test_single_target(square57: Network) -> None:
 # --- the paper's count normalization ------------------------------------------------------------------
 
 
-def test_count_normalization_can_leave_the_zone() -> None:
+def test_count_normalization_is_projected_onto_the_weights_bounds() -> None:
     net = build_network([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]], [50.0, 50.0], 1)
     rng = np.random.default_rng(0)
     xy = np.array([80.0, 50.0]) + rng.normal(size=(10, 2))
@@ -320,23 +327,25 @@ def test_count_normalization_can_leave_the_zone() -> None:
     counted = plan(net, targets, "count")
     weighted = plan(net, targets, "weighted")
     east = 1  # row 1 is sector 2, (core, (100, 0), (100, 100))
-    # sum T d / |D| = 0.1 * mean(d): the centroid is dragged to the origin, out of its zone
-    np.testing.assert_allclose(counted.desired_weights[east].sum(), 1.0)
-    assert counted.desired_weights[east].min() < -0.5
-    np.testing.assert_allclose(counted.desired_positions[5 + east, :2], 0.1 * xy.mean(0), atol=1e-9)
-    assert (weighted.desired_weights[east] > 0).all()
+    # sum T d / |D| = 0.1 * mean(d) lies out of the zone; the follower flies the QP's answer, the
+    # nearest point whose weights are all >= epsilon, and so does the plan
+    raw = 0.1 * xy.mean(0)
+    zone = counted.desired_zones()[east, :, :2]
+    expected = closed_form_weights(zone[None], raw[None], 1e-3)[0]
+    np.testing.assert_allclose(counted.desired_weights[east], expected, atol=1e-12)
+    assert counted.desired_weights[east].min() == pytest.approx(1e-3)
+    assert (weighted.desired_weights[east] > 1e-3).all()
     np.testing.assert_allclose(weighted.desired_positions[5 + east, :2], xy.mean(0), atol=1e-9)
 
 
-def test_count_normalization_gives_negative_weights_on_the_paper_fleet(
+def test_count_normalization_on_the_paper_fleet_keeps_every_weight_at_epsilon(
     square57: Network, ellipse_targets: Targets
 ) -> None:
     counted = plan(square57, ellipse_targets, "count")
-    assert (counted.zone_state == ZONE_OK).all()
-    assert counted.min_desired_weight < -1.0
-    assert_same_plan(counted, plan_direct(square57, ellipse_targets, "count"))
+    # the raw formula gives weights as low as -16.7 here (DESIGN.md); projected, none is below eps
+    assert counted.min_desired_weight == pytest.approx(1e-3)
     check_barycentric(counted)
-    assert plan(square57, ellipse_targets).min_desired_weight > 0
+    assert plan(square57, ellipse_targets).min_desired_weight > 1e-3
 
 
 # --- an independent reference implementation of Algorithm 1 (n = 2) -------------------------------
@@ -353,8 +362,12 @@ def _area(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     )
 
 
+EPSILON = 1e-3
+
+
 def reference_plan(boundary: np.ndarray, core: np.ndarray, layers: int, xy: np.ndarray, t: np.ndarray):
-    """Algorithm 1 from DESIGN.md, with its own numbering: returns in-neighbours, positions, weights."""
+    """Algorithm 1 from DESIGN.md, with its own numbering: returns in-neighbours, positions, weights.
+    A target counts for a zone where its barycentric coordinates are all at least EPSILON."""
     nb = len(boundary)
     pos = {i + 1: np.asarray(boundary[i], float) for i in range(nb)}
     pos[nb + 1] = np.asarray(core, float)
@@ -369,7 +382,7 @@ def reference_plan(boundary: np.ndarray, core: np.ndarray, layers: int, xy: np.n
                 pa, pb, pc = pos[a], pos[b], pos[c]
                 whole = _area(pa, pb, pc)
                 lam = np.stack([_area(xy, pb, pc), _area(pa, xy, pc), _area(pa, pb, xy)], 1) / whole
-                inside = (lam >= -1e-9).all(1)
+                inside = (lam >= EPSILON).all(1)  # strictly inside, by the weights' bound
                 if not inside.any():
                     raise EmptyZoneError
                 p = (t[inside, None] * xy[inside]).sum(0) / t[inside].sum()

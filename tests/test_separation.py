@@ -7,17 +7,34 @@ import pytest
 from support import REPO
 
 from covernet import metrics
-from covernet.planning import plan
-from covernet.separation import SeparationParams, range_speed_m_s, separate_fleet, separate_one
+from covernet.separation import (
+    NEAR_M,
+    SeparationParams,
+    own_reach_m,
+    range_speed_m_s,
+    report_radius_m,
+    reported_pairs,
+    separate_fleet,
+    separate_one,
+    stop_room_m,
+)
 from covernet.simulate import simulate
 from covernet.targets import Targets
 from fleet.fleetfile import builtin_for, load
+from gcs.mission import plan_for
 
 P = SeparationParams()
+#: The distance the cell keeps at rest: min_m and a quarter of the margin (1.1 m).
+REST = P.rest_m
+
+
+def test_the_distances_kept() -> None:
+    assert REST == pytest.approx(1.1)
+    assert P.min_m + P.margin_m == pytest.approx(1.4)  # what the plan keeps (covernet.placement)
 
 
 def test_nobody_near_leaves_the_law_s_setpoint() -> None:
-    sp = np.array([30.0, -4.0, 10.0])
+    sp = np.array([15.0, -4.0, 10.0])
     out = separate_one(sp, np.zeros(3), np.zeros(3), np.array([[P.sense_m + 1, 0, 10.0]]), P)
     assert np.array_equal(out, sp)
     assert np.array_equal(separate_one(sp, np.zeros(3), np.zeros(3), np.zeros((0, 3)), P), sp)
@@ -25,7 +42,7 @@ def test_nobody_near_leaves_the_law_s_setpoint() -> None:
 
 def test_a_setpoint_may_take_half_the_gap_beyond_the_distance_to_keep() -> None:
     pos = np.array([0.0, 0.0, 10.0])
-    other = np.array([[5.2, 0.0, 10.0]])  # 4 m beyond min + margin, due east
+    other = np.array([[REST + 4.0, 0.0, 10.0]])  # 4 m beyond the distance kept, due east
     out = separate_one(np.array([20.0, 0.0, 10.0]), pos, np.zeros(3), other, P)
     assert out == pytest.approx([2.0, 0.0, 10.0])  # its half: the other vehicle takes the rest
     short = np.array([1.5, 0.0, 10.0])  # asks for less than its half: untouched
@@ -34,10 +51,10 @@ def test_a_setpoint_may_take_half_the_gap_beyond_the_distance_to_keep() -> None:
 
 def test_a_setpoint_through_a_close_vehicle_is_turned_away_keeping_its_sideways_part() -> None:
     pos = np.array([0.0, 0.0, 10.0])
-    other = np.array([[1.1, 0.0, 10.0]])  # just east, inside min + margin
+    other = np.array([[1.0, 0.0, 10.0]])  # just east, inside the distance kept
     sp = np.array([20.0, 5.0, 10.0])  # the law wants to go east, through it
     out = separate_one(sp, pos, np.zeros(3), other, P)
-    assert out[0] == pytest.approx((1.1 - 1.2) / 2)  # a little west: away from it
+    assert out[0] == pytest.approx((1.0 - REST) / 2)  # a little west: away from it
     assert out[1] == pytest.approx(5.0)  # the sideways part is kept: they slide past
     assert out[2] == 10.0
 
@@ -45,25 +62,45 @@ def test_a_setpoint_through_a_close_vehicle_is_turned_away_keeping_its_sideways_
 def test_approaching_fast_leaves_room_to_react_and_brake() -> None:
     pos, sp = np.array([0.0, 0.0, 10.0]), np.array([20.0, 0.0, 10.0])
     other = np.array([[3.0, 0.0, 10.0]])
+    half = (3.0 - REST) / 2
     slow = separate_one(sp, pos, np.array([0.2, 0, 0]), other, P)
     fast = separate_one(sp, pos, np.array([4.0, 0, 0]), other, P)
     away_from = separate_one(sp, pos, np.array([-4.0, 0, 0]), other, P)
-    assert slow[0] == pytest.approx(0.9 - 0.2 * P.horizon_s - 0.04 / (2 * P.brake_m_s2))
-    assert away_from[0] == pytest.approx(0.9)  # speed away from it costs nothing
+    # closing at 0.2 m/s: its reaction and braking room, and as much again for the other
+    # vehicle (its velocity unknown here: taken to close as fast)
+    room = P.horizon_s * 0.2 + 0.2 * 0.2 / P.brake_m_s2
+    assert slow[0] == pytest.approx(half - room)
+    assert away_from[0] == pytest.approx(half)  # speed away from it costs nothing, and earns nothing
     assert fast[0] == pytest.approx(0.0)  # 3 m apart closing at 4 m/s: brake here, hard
     assert separate_one(sp, pos, np.array([9.0, 0, 0]), other, P)[0] == pytest.approx(0.0)  # not back
+    # the other's own speed towards it is counted when the sensor reports it
+    coming = separate_one(sp, pos, np.zeros(3), other, P, False, np.array([[-1.0, 0, 0]]))
+    assert coming[0] == pytest.approx(half - stop_room_m(P, 1.0) / 2)
+    going = separate_one(sp, pos, np.zeros(3), other, P, False, np.array([[1.0, 0, 0]]))
+    assert going[0] == pytest.approx(half)
+
+
+def test_turning_costs_braking_room_sideways_too() -> None:
+    """A vehicle flying sideways at 4 m/s with 0.5 m/s towards another cannot take that part
+    out at the full braking rate while its velocity turns: it keeps more room than 0.5 m/s
+    alone would need."""
+    plain = stop_room_m(P, 0.5)
+    turning = own_reach_m(P, np.array([0.5]), 4.0)[0]
+    assert turning == pytest.approx(P.horizon_s * 0.5 + 0.5 * 4.0 / P.brake_m_s2)
+    assert turning > 3 * plain
+    assert own_reach_m(P, np.array([-2.0]), 4.0)[0] == 0.0
 
 
 def test_a_pair_already_too_close_is_pushed_apart_by_half_the_shortfall_each() -> None:
     pos, sp = np.array([0.0, 0.0, 10.0]), np.array([0.0, 0.0, 10.0])
     out = separate_one(sp, pos, np.array([3.0, 0, 0]), np.array([[0.6, 0.0, 10.0]]), P)
-    assert out[0] == pytest.approx(-(1.2 - 0.6) / 2)
+    assert out[0] == pytest.approx(-(REST - 0.6) / 2)
 
 
 def test_a_crowd_bounds_the_setpoint_by_every_face() -> None:
     pos = np.array([0.0, 0.0, 10.0])
-    others = np.array([[3.2, 0.0, 10.0], [0.0, 3.2, 10.0], [-3.2, 0.0, 10.0], [0.0, -3.2, 10.0]])
-    for sp in (np.array([10.0, 10.0, 10.0]), np.array([-30.0, 4.0, 10.0]), np.array([0.3, -50, 10])):
+    others = np.array([[3.1, 0.0, 10.0], [0.0, 3.1, 10.0], [-3.1, 0.0, 10.0], [0.0, -3.1, 10.0]])
+    for sp in (np.array([10.0, 10.0, 10.0]), np.array([-20.0, 4.0, 10.0]), np.array([0.3, -20, 10])):
         out = separate_one(sp, pos, np.zeros(3), others, P)
         assert np.abs(out[:2]).max() <= 1.0 + 1e-9  # inside the buffered cell, a 2 m square
     assert separate_one(np.array([10.0, 10.0, 10.0]), pos, np.zeros(3), others, P)[:2] == pytest.approx(
@@ -85,14 +122,14 @@ def test_a_blocked_agent_walks_round_a_wall_it_cannot_pass_through(monkeypatch) 
     """Three vehicles 1.6 m apart across the way leave no gap to pass (2.4 m would): sliding
     along the faces stops where the middle one's face is square to the goal, the right-hand
     rule walks along them and round the end, and the goal is reached, never closer than
-    min + margin to any."""
+    the distance kept to any."""
     import covernet.separation as separation
 
     goal = np.array([10.0, 0.0, 10.0])
     wall = np.array([[3.0, 1.6, 10.0], [3.0, 0.0, 10.0], [3.0, -1.6, 10.0]])
     pos, closest = _walk(goal, wall)
     assert np.hypot(*(pos - goal)[:2]) < 0.01
-    assert closest >= P.min_m + P.margin_m - 1e-9
+    assert closest >= REST - 1e-9
     assert pos[2] == 10.0
     monkeypatch.setattr(separation, "BLOCKED_PROGRESS", -np.inf)  # the rule off: stuck
     stuck, _ = _walk(goal, wall)
@@ -113,10 +150,10 @@ def _head_on(steps: int = 300) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def test_two_agents_meeting_head_on_get_past_each_other_keeping_their_distance() -> None:
-    """Each aims at the other's start: they swap places, never closer than min + margin."""
+    """Each aims at the other's start: they swap places, never closer than the distance kept."""
     miss_a, miss_b, closest = _head_on()
     assert np.hypot(*miss_a[:2]) < 0.01 and np.hypot(*miss_b[:2]) < 0.01
-    assert closest >= P.min_m + P.margin_m - 1e-9
+    assert closest >= REST - 1e-9
 
 
 def test_every_setpoint_stays_inside_its_cell_in_random_crowds() -> None:
@@ -128,15 +165,13 @@ def test_every_setpoint_stays_inside_its_cell_in_random_crowds() -> None:
         m = int(rng.integers(1, 12))
         others = np.column_stack([rng.uniform(-6, 6, (m, 2)), np.full(m, 10.0)])
         dist = np.hypot(*others[:, :2].T)
-        if dist.min() < P.min_m + P.margin_m:
+        if dist.min() < REST:
             continue  # a pair already too close: pushed apart, tested above
         vel = np.append(rng.normal(0, 3, 2), 0.0)
-        out = separate_one(np.append(rng.normal(0, 30, 2), 10.0), pos, vel, others, P)
-        near = dist <= P.sense_m
-        away = -others[near, :2] / dist[near, None]
-        towards = np.maximum(-(away @ vel[:2]), 0.0)
-        half = (dist[near] - P.min_m - P.margin_m) / 2
-        limit = np.maximum(half - P.horizon_s * towards - towards**2 / (2 * P.brake_m_s2), 0.0)
+        out = separate_one(np.append(rng.normal(0, 12, 2), 10.0), pos, vel, others, P)
+        away = -others[:, :2] / dist[:, None]
+        room = own_reach_m(P, -(away @ vel[:2]), float(np.hypot(*vel[:2])))
+        limit = np.maximum((dist - REST) / 2 - room, 0.0)  # the other closing as fast
         assert (-(away @ out[:2]) <= limit + 1e-6).all()
         checked += 1
     assert checked > 1000
@@ -146,41 +181,69 @@ def test_the_fleet_version_is_each_agent_s_own() -> None:
     rng = np.random.default_rng(3)
     pos = np.column_stack([rng.uniform(-6, 6, (12, 2)), np.full(12, 10.0)])
     vel = rng.normal(0, 1, (12, 3))
-    sp = pos + rng.normal(0, 8, (12, 3))
+    sp = pos + rng.normal(0, 5, (12, 3))
     out = separate_fleet(sp, pos, vel, P)
+    a, b = reported_pairs(pos, vel, P)
     for i in range(12):
-        d = np.hypot(*(pos[:, :2] - pos[i, :2]).T)
-        near = (d <= P.sense_m) & (np.arange(12) != i)
-        assert np.allclose(out[i], separate_one(sp[i], pos[i], vel[i], pos[near], P))
+        near = np.union1d(b[a == i], a[b == i])
+        assert np.allclose(out[i], separate_one(sp[i], pos[i], vel[i], pos[near], P, False, vel[near]))
+
+
+def test_the_sensor_reports_who_can_matter_at_the_two_speeds() -> None:
+    """At rest everyone within NEAR_M; a fast pair from farther, as far as its stopping rooms
+    and a reading's age need, and never beyond the receiver's range."""
+    assert report_radius_m(P, 0.0, 0.0) == pytest.approx(NEAR_M)
+    fast = report_radius_m(P, 8.0, 0.0)
+    assert fast == pytest.approx(REST + 2 * stop_room_m(P, 8.0) + P.horizon_s * 8.0 + 1.0)
+    assert report_radius_m(P, 30.0, 30.0) == pytest.approx(P.sense_m)
+    pos = np.array([[0.0, 0, 10], [11.0, 0, 10], [30.0, 0, 10], [41.0, 0, 10]])
+    still = np.zeros((4, 3))
+    a, b = reported_pairs(pos, still, P)
+    assert len(a) == 0  # 11 m and more apart, all at rest
+    moving = np.array([[8.0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]])
+    a, b = reported_pairs(pos, moving, P)  # 34.9 m at 8 m/s
+    level = pos.copy()
+    level[1, 2] = 13.0  # one 3 m higher is at another level: not reported
+    assert {(int(x), int(y)) for x, y in zip(*reported_pairs(level, moving, P), strict=True)} == {(0, 2)}
+    assert {(int(x), int(y)) for x, y in zip(a, b, strict=True)} == {(0, 1), (0, 2)}
 
 
 def test_bad_parameters_are_refused() -> None:
     with pytest.raises(ValueError):
         SeparationParams(min_m=0.0)
-    with pytest.raises(ValueError):
-        SeparationParams(min_m=1.0, margin_m=0.2, sense_m=1.1)
+    with pytest.raises(ValueError, match="sense_m"):
+        SeparationParams(min_m=1.0, margin_m=0.2, sense_m=2.1)
 
 
 def _dry_run(targets: Targets, separation: SeparationParams | None):
     fleet = load(REPO / "deploy" / "fleet.toml")
     m = fleet.mission
-    p = plan(fleet.network, targets, m.centroid, m.regeneration_sigma_m, m.regeneration_resolution)
+    p = plan_for(fleet, targets, keep_clear=separation is not None)
     flight = simulate(
         fleet.network,
         targets,
         m.leader_gains,
         fleet.spawn_positions(),
-        duration_s=40.0,
+        duration_s=50.0,
         rate_hz=m.setpoint_rate_hz,
         epsilon=m.epsilon,
         sigma_m=m.regeneration_sigma_m,
         resolution=m.regeneration_resolution,
         follower_gains=m.follower_gains,
         separation=separation,
+        normalization=m.centroid,
     )
     err = metrics.max_error(flight.positions, p.desired_positions)
     sep = metrics.min_separation(flight.t_s, flight.positions, horizontal=True)
-    return metrics.settle_time(flight.t_s, err, 0.5), sep.distance_m
+    return metrics.settle_time(flight.t_s, err, 0.1), sep.distance_m
+
+
+#: Seconds to 0.1 m of the plan the shaped dry run of each built-in map must keep within (about
+#: 25 % over what it measured: ellipse 14.6, triangle 15.8, uniform-like random 17.5, circles
+#: 36.3; the law alone 14.5, 15.7, 16, 23.8). Circles is the slow one: its zones hold few
+#: targets, so a follower's centroid jumps by metres until its in-neighbours are exactly in
+#: place, and the cells slow the crowded transit that gets them there.
+SETTLE_LIMIT_S = {"ellipse": 19.0, "triangle": 20.0, "random": 22.0, "circles": 45.0}
 
 
 @pytest.mark.parametrize("shape", ["ellipse", "circles", "triangle", "random"])
@@ -196,16 +259,11 @@ def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> 
         targets = builtin_for(shape, fleet.mission, fleet.network, 500, 1)
     settle_s, min_sep_m = _dry_run(targets, fleet.mission.separation)
     assert min_sep_m >= 1.0, f"{shape}: {min_sep_m:.3f} m"
-    # Circles is the slow one: its zones hold few targets, so a follower's centroid jumps by
-    # metres until its in-neighbours are exactly in place, and the cells slow the crowded
-    # transit that gets them there (22-32 s with the variants tried, against 10 s for the law
-    # as written; the transit is chaotic).
-    limit_s = 36.0 if shape == "circles" else 15.0
-    assert settle_s is not None and settle_s <= limit_s, f"{shape}: {settle_s}"
+    assert settle_s is not None and settle_s <= SETTLE_LIMIT_S[shape], f"{shape}: {settle_s}"
 
 
 def test_the_law_as_written_comes_too_close_on_circles() -> None:
-    """What the separation is for: the paper's law alone passes within 0.2 m of a vehicle."""
+    """What the separation is for: the paper's law alone passes within 0.1 m of a vehicle."""
     fleet = load(REPO / "deploy" / "fleet.toml")
     targets = builtin_for("circles", fleet.mission, fleet.network, 500, 1)
     _, min_sep_m = _dry_run(targets, None)
@@ -226,14 +284,14 @@ def _bridge_at(pos_m, vel_m_s, sim_time_s: float, wall_s: float):
 
 def test_the_bridge_carries_every_position_forward_to_the_moment_it_sends() -> None:
     """The reading is 0.3 s old and the other vehicle moves away at 0.5 m/s: where it was
-    (1.1 m) is inside the distance to keep (1.2 m), where it is now (1.25 m) is not."""
+    (1.0 m) is inside the distance kept (1.1 m), where it is now (1.15 m) is not."""
     from fleet.codecs import Nearby
 
     bridge = _bridge_at([0, 0, 10], [0, 0, 0], sim_time_s=10.0, wall_s=100.0)
     sp = np.array([0.0, 0.0, 10.0])
-    other = (np.array([[1.1, 0, 10]]), np.array([[0.5, 0, 0]]))
+    other = (np.array([[1.0, 0, 10]]), np.array([[0.5, 0, 0]]))
     bridge.nearby = Nearby(6, 10.0, *other)
-    assert bridge.separated(sp, now_wall=100.0)[0] == pytest.approx((1.1 - 1.2) / 2)
+    assert bridge.separated(sp, now_wall=100.0)[0] == pytest.approx((1.0 - REST) / 2)
     bridge.nearby = Nearby(6, 9.8, *other)
     assert np.array_equal(bridge.separated(sp, now_wall=100.1), sp)  # 0.2 s + 0.1 s since
     assert bridge.separation_acts == 1
@@ -297,33 +355,41 @@ def test_a_hold_point_is_only_pushed_away_from_a_vehicle_too_close() -> None:
     bridge.nearby = Nearby(6, 10.0, np.array([[3.0, 0, 10]]), np.zeros((1, 3)))
     assert np.array_equal(bridge.separated(bridge.hold_setpoint, now_wall=100.0), bridge.hold_setpoint)
     bridge.nearby = Nearby(6, 10.0, np.array([[0.8, 0, 10]]), np.zeros((1, 3)))
-    assert bridge.separated(bridge.hold_setpoint, now_wall=100.0)[0] == pytest.approx(-0.2)
+    assert bridge.separated(bridge.hold_setpoint, now_wall=100.0)[0] == pytest.approx(-(REST - 0.8) / 2)
 
 
 def test_the_speed_cap_keeps_a_setpoint_within_its_braking_distance() -> None:
-    params = SeparationParams(max_speed_m_s=3.5)
+    """The sensor's range caps every setpoint (12.5 m/s for 80 m), max_speed_m_s lower; a hold
+    point is not capped."""
     pos = np.array([0.0, 0.0, 10.0])
     far = np.array([30.0, 40.0, 12.0])
-    capped = separate_one(far, pos, np.zeros(3), np.zeros((0, 3)), params)
-    reach_m = 3.5**2 / (2 * params.brake_m_s2)
-    assert np.hypot(*capped[:2]) == pytest.approx(reach_m)
-    assert np.allclose(capped[:2] / reach_m, [0.6, 0.8]) and capped[2] == 12.0  # same way, same altitude
-    near = np.array([1.0, 1.0, 10.0])
-    assert np.array_equal(separate_one(near, pos, np.zeros(3), np.zeros((0, 3)), params), near)
-    # no cap by default, and none on a hold point
-    assert np.array_equal(separate_one(far, pos, np.zeros(3), np.zeros((0, 3)), SeparationParams()), far)
-    assert np.array_equal(separate_one(far, pos, np.zeros(3), np.zeros((0, 3)), params, holding=True), far)
-    # the dry run caps every vehicle, near anyone or not
-    fleet = separate_fleet(
-        np.array([far, far]), np.array([pos, pos + np.array([100.0, 0.0, 0.0])]), np.zeros((2, 3)), params
-    )
-    assert np.hypot(*(fleet[1, :2] - [100.0, 0.0])) == pytest.approx(reach_m)
+    nobody = np.zeros((0, 3))
+    for params, speed in ((P, range_speed_m_s(P)), (SeparationParams(max_speed_m_s=3.5), 3.5)):
+        assert params.speed_cap_m_s == pytest.approx(speed)
+        capped = separate_one(far, pos, np.zeros(3), nobody, params)
+        reach_m = speed**2 / (2 * params.brake_m_s2)
+        assert np.hypot(*capped[:2]) == pytest.approx(reach_m)
+        assert np.allclose(capped[:2] / reach_m, [0.6, 0.8]) and capped[2] == 12.0  # same way, same altitude
+        near = np.array([1.0, 1.0, 10.0])
+        assert np.array_equal(separate_one(near, pos, np.zeros(3), nobody, params), near)
+        assert np.array_equal(separate_one(far, pos, np.zeros(3), nobody, params, holding=True), far)
+        # the dry run caps every vehicle, near anyone or not
+        fleet = separate_fleet(
+            np.array([far, far]), np.array([pos, pos + np.array([100.0, 0.0, 0.0])]), np.zeros((2, 3)), params
+        )
+        assert np.hypot(*(fleet[1, :2] - [100.0, 0.0])) == pytest.approx(reach_m)
 
 
-def test_the_range_speed_stops_a_vehicle_within_its_half_of_the_range() -> None:
-    params = SeparationParams(min_m=1.0, margin_m=0.0, horizon_s=0.3, brake_m_s2=2.5, sense_m=8.0)
-    v = range_speed_m_s(params)
-    assert v == pytest.approx(3.5)
-    assert params.horizon_s * v + v**2 / (2 * params.brake_m_s2) == pytest.approx((8.0 - 1.0) / 2)
+def test_the_range_speed_is_the_speed_whose_report_radius_is_the_range() -> None:
+    for sense in (8.0, 30.0, 60.0, 200.0):
+        params = SeparationParams(sense_m=sense)
+        v = range_speed_m_s(params)
+        if sense > NEAR_M:
+            assert report_radius_m(params, v, v) == pytest.approx(sense)
+            assert report_radius_m(params, 0.9 * v, 0.9 * v) < sense
+    assert range_speed_m_s(P) == pytest.approx(
+        12.54, abs=0.01
+    )  # above what the vehicles fly: no cap in practice
+    assert range_speed_m_s(SeparationParams(sense_m=8.0)) == pytest.approx(2.62, abs=0.01)
     with pytest.raises(ValueError, match="max_speed_m_s"):
         SeparationParams(max_speed_m_s=-1.0)

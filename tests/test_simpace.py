@@ -9,6 +9,7 @@ import pytest
 from support import REPO
 
 from agent_bridge.bridge import Bridge
+from covernet.separation import stop_room_m
 from fleet.codecs import Nearby
 from fleet.fleetfile import load
 from fleet.simpace import (
@@ -126,12 +127,13 @@ def test_a_bridge_ages_its_proximity_reading_by_its_vehicles_clock():
         bridge.pace.observe(10.0 + (wall - 100.0) * 0.05, wall)
     bridge.pos_m, bridge.vel_m_s = np.array([0.0, 0.0, 10.0]), np.zeros(3)
     bridge.sim_time_s, bridge.position_wall = 10.0, 100.0
-    # a vehicle 2 m east at sim 10.0, closing at 1 m/s
-    bridge.on_nearby(Nearby(1, 10.0, np.array([[2.0, 0.0, 10.0]]), np.array([[-1.0, 0.0, 0.0]])), 100.0)
+    # a vehicle 3 m east at sim 10.0, closing at 1 m/s
+    bridge.on_nearby(Nearby(1, 10.0, np.array([[3.0, 0.0, 10.0]]), np.array([[-1.0, 0.0, 0.0]])), 100.0)
     sep = mission.separation
     out = bridge.separated(np.array([5.0, 0.0, 10.0]), 108.0)
-    # it is at 1.6 m by now: this vehicle may take half the gap beyond min + margin
-    assert out[0] == pytest.approx((1.6 - sep.min_m - sep.margin_m) / 2, abs=1e-6)
+    # it is at 2.6 m by now: this vehicle may take half the gap beyond the distance kept, less
+    # half the other's stopping room
+    assert out[0] == pytest.approx((2.6 - sep.rest_m) / 2 - stop_room_m(sep, 1.0) / 2, abs=1e-6)
     assert bridge.nearby_stale == 0
     # by the asked factor alone, the same reading is too old: the vehicle brakes where it is
     slow = Bridge(1, "udpout:127.0.0.1:9")

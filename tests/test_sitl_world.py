@@ -75,6 +75,25 @@ def test_empty_zone_is_answered_with_regenerated_targets(world) -> None:
     assert (answer.intensity > 0).all() and answer.intensity.max() == pytest.approx(1.0)
 
 
+def test_a_zone_with_targets_only_on_its_boundary_is_regenerated_as_in_the_plan() -> None:
+    """Asked for the zone itself, a zone whose targets lie on its faces and vertices counts
+    none of them (covernet.geometry.counted): the answer is its regeneration, which is what
+    the plan used; a widened query still returns the targets, for a moving zone."""
+    from covernet.targets import Targets
+    from fleet.codecs import ZoneQuery
+    from sitl.world import World
+
+    zone = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    on_faces = np.array([[5.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 5.0, 0.0], [30.0, 30.0, 0.0]])
+    world = World(Targets(on_faces, np.ones(4)), 2, epsilon=1e-3)
+    exact = world.sense(ZoneQuery(zone, 0.0))
+    assert exact.regenerated and (geometry.barycentric_in(exact.positions[:, :2], zone) > 0.0).all()
+    wide = world.sense(ZoneQuery(zone, 2.0))
+    assert not wide.regenerated and len(wide.positions) == 3
+    one_inside = World(Targets(np.vstack([on_faces, [[2.0, 2.0, 0.0]]]), np.ones(5)), 2, epsilon=1e-3)
+    assert not one_inside.sense(ZoneQuery(zone, 0.0)).regenerated  # one inside: the targets
+
+
 @pytest.mark.parametrize(
     "payload",
     [
@@ -117,6 +136,7 @@ def test_the_separation_watch_keeps_the_true_closest_level_pair() -> None:
 
 
 def test_proximity_readings_while_someone_is_near_then_one_empty_reading() -> None:
+    from covernet.separation import SeparationParams
     from fleet.codecs import Nearby
     from sitl.world import ProximityService
 
@@ -130,20 +150,25 @@ def test_proximity_readings_while_someone_is_near_then_one_empty_reading() -> No
     )
     try:
         time.sleep(0.5)
-        service = ProximityService(sensor_side, "prox", [1, 2, 3], sense_m=8.0)
+        service = ProximityService(sensor_side, "prox", [1, 2, 3], SeparationParams())
         vel = np.zeros((3, 3))
         airborne = np.ones(3, dtype=bool)
         near = np.array([[0.0, 0, 10], [3.0, 0, 10], [50.0, 0, 10]])
         apart = np.array([[0.0, 0, 10], [20.0, 0, 10], [50.0, 0, 10]])
+        # agent 3 flying at 10 m/s towards the others: 50 m is within its stopping rooms
+        fast = np.array([[0.0, 0, 0], [0.0, 0, 0], [-10.0, 0, 0]])
         assert service.publish(1.0, near, vel, airborne) == 2  # agents 1 and 2 see each other
         assert service.publish(1.05, apart, vel, airborne) == 0
         assert service.publish(1.10, apart, vel, airborne) == 0
+        assert service.publish(1.15, apart, fast, airborne) == 3  # 1 sees 3 (50 m), 2 sees 3 (30 m)
         deadline = time.monotonic() + 5
-        while len(got) < 2 and time.monotonic() < deadline:
+        while len(got) < 3 and time.monotonic() < deadline:
             time.sleep(0.05)
         time.sleep(0.2)
-        assert [r.sim_time_s for r in got] == [1.0, 1.05]
+        assert [r.sim_time_s for r in got] == [1.0, 1.05, 1.15]
         assert np.allclose(got[0].pos_m, [[0.0, 0, 10]]) and len(got[1].pos_m) == 0
+        assert got[0].ids.tolist() == [1] and got[1].ids.tolist() == []
+        assert got[2].ids.tolist() == [3] and np.allclose(got[2].vel_m_s, [[-10.0, 0, 0]])
         service.close()
     finally:
         sub.undeclare()
