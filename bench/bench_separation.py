@@ -25,7 +25,7 @@ import numpy as np
 from covernet import metrics
 from covernet.law import FleetLaw
 from covernet.regeneration import Regenerator
-from covernet.separation import separate_fleet
+from covernet.separation import clearance_of, separate_fleet
 from covernet.zones import TargetIndex, planar
 from fleet.fleetfile import Fleet, builtin_for, load
 from gcs.offline import make_plan
@@ -71,6 +71,8 @@ def fly(
         TargetIndex(pts, targets.intensity),
         Regenerator(pts, targets.intensity, mission.regeneration_sigma_m, mission.regeneration_resolution),
         mission.epsilon,
+        mission.centroid,
+        None if mission.separation is None else clearance_of(mission.separation),
     )
     tick_s = 1.0 / mission.setpoint_rate_hz
     physics_per_tick = round(tick_s / sim.dt_s)
@@ -86,7 +88,7 @@ def fly(
         history.append((dyn.pos_m.copy(), dyn.vel_m_s.copy()))
         if k % physics_per_tick == 0:
             pos, vel = history[0]
-            setpoints, *_ = law.decide(pos, leaders)
+            setpoints, *_ = law.decide(pos, leaders, vel)
             if mission.separation is not None:
                 setpoints = separate_fleet(setpoints, pos, vel, mission.separation)
             in_flight.append((k + send_delay, setpoints))

@@ -3,8 +3,9 @@ from their JSON: planning, decisions and the dry run, the decentralized law agai
 step, sitl vehicles per core, the live fleet's rate, latency and CPU, the flight recorder —
 each over at least three fleet sizes — and the large live fleets.
 
-Run: ``bench/run [--quick] [--large] [--out BENCHMARKS.md] [--skip live,...]`` (about 15
-minutes; quick about 5; ``--large`` adds the 489- and 1,461-agent live fleets, an hour). Each benchmark's own output goes to stderr as it runs.
+Run: ``bench/run [--quick] [--large] [--out BENCHMARKS.md] [--skip live,...]`` (about 40
+minutes, 20 of them the 200 random maps; quick about 10; ``--large`` adds the 489- and
+1,461-agent live fleets, an hour). Each benchmark's own output goes to stderr as it runs.
 """
 
 from __future__ import annotations
@@ -22,7 +23,11 @@ from pathlib import Path
 from bench.bench_method import machine_info
 
 REPO = Path(__file__).resolve().parent.parent
-PARTS = ("method", "separation", "sitl", "live", "recorder", "large")
+PARTS = ("method", "separation", "maps", "sitl", "live", "recorder", "large")
+#: Random maps of the default mission (bench.bench_maps): how many, and each dry run's length.
+MAPS = 200
+MAPS_QUICK = 30
+MAPS_DURATION_S = 60
 #: Follower layers of the live scaling table at real time (9, 21, 57 agents; at 165 the sitl
 #: falls to a few per cent of real time on 2 cores, see the large fleets).
 LIVE_LAYERS = (1, 2, 3)
@@ -86,6 +91,27 @@ def part_separation(tmp: Path, quick: bool) -> dict:
         )
         out[key] = json.loads(path.read_text())
     return out
+
+
+def part_maps(tmp: Path, quick: bool) -> dict:
+    out = tmp / "maps.json"
+    count = MAPS_QUICK if quick else MAPS
+    run(
+        [
+            "-m",
+            "bench.bench_maps",
+            "--maps",
+            str(count),
+            "--duration-s",
+            str(MAPS_DURATION_S),
+            "--json",
+            str(out),
+        ],
+        7200,
+    )
+    doc = json.loads(out.read_text())
+    doc.pop("rows", None)
+    return doc
 
 
 def part_sitl(tmp: Path, quick: bool) -> dict:
@@ -257,6 +283,46 @@ def md_separation(doc: dict) -> list[str]:
     return lines
 
 
+def md_maps(doc: dict) -> list[str]:
+    s = doc["summary"]
+
+    def sec(value: float | None) -> str:
+        return "–" if value is None else f"{value:.1f} s"
+
+    lines = [
+        f"{s['maps']} seeded maps of six families (`covernet.mapgen`: Gaussian mixtures, rings, tight clusters, sparse "
+        f"maps, targets on the zones' shared edges and vertices, uniform with a gradient) on the default mission "
+        f"({doc['agents']} agents), {doc['duration_s']:.0f} s dry runs on ArduCopter-shaped vehicles; the plan that `gcs plan` "
+        f"writes against Algorithm 1's own, the separation against the law alone on the same maps.",
+        "",
+        "| | with the separation (the plan that keeps the distance) | the law alone (Algorithm 1's plan) |",
+        "|---|---|---|",
+        f"| closest approach: minimum / 1st percentile | {s['closest_min_m']:.3f} m / {s['closest_p1_m']:.3f} m "
+        f"({s['below_1m']} map(s) under 1.0 m) | {s['law_closest_min_m']:.3f} m / {s['law_closest_p1_m']:.3f} m |",
+        f"| settled within 0.1 m of its plan within 20 s / 30 s / {doc['duration_s']:.0f} s | {s['settled_20_s']:.0%} / "
+        f"{s['settled_30_s']:.0%} / {s['settled_60_s']:.0%} | {s['law_settled_20_s']:.0%} / {s['law_settled_30_s']:.0%} / "
+        f"{s['law_settled_60_s']:.0%} |",
+        f"| time to 0.1 m: median / worst (never: the flight's length) | {sec(s['median_s'])} / {sec(s['worst_s'])} | "
+        f"{sec(s['law_median_s'])} / {sec(s['law_worst_s'])} |",
+        "",
+        f"Ratio of the medians: {s['median_s'] / s['law_median_s']:.2f}. Algorithm 1's own plan keeps "
+        f"{doc['clear_m']:g} m on {s['feasible_maps']} of {s['maps']} maps; there the plan is Algorithm 1's and its "
+        f"locational cost {_v(s['cost_ratio_feasible_max'], '{:.4f}')}x at most; over all maps the cost is "
+        f"{s['cost_ratio_median']:.3f}x Algorithm 1's (median), {s['cost_ratio_max']:.3f}x at worst. "
+        f"{s['blocked_maps']} map(s) had a zone too small for the distance (`gcs plan` says so); median followers "
+        f"pushed per map {s['pushed_median']:.0f}.",
+        "",
+        "| family | maps | closest minimum | settled within 30 s | median to 0.1 m | the law alone | Algorithm 1 feasible | cost / Algorithm 1's (median) | blocked |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for fam, f in doc["families"].items():
+        lines.append(
+            f"| {fam} | {f['maps']} | {f['closest_min_m']:.3f} m | {f['settled_30_s']:.0%} | {sec(f['median_s'])} | "
+            f"{sec(f['law_median_s'])} | {f['feasible_maps']} | {f['cost_ratio_median']:.3f} | {f['blocked_maps']} |"
+        )
+    return lines
+
+
 def md_sitl(doc: dict) -> list[str]:
     lines = [
         "| vehicles | flat out (× real time) | vehicles per core at real time | CPU per vehicle | LOCAL_POSITION_NED rate | missed |",
@@ -404,6 +470,11 @@ def render(results: dict, info: dict, command: str, durations: dict) -> str:
             "separation",
             "Separation through the sitl's vehicle model, by latency (`bench.bench_separation`, 57 agents, 30 s)",
             md_separation,
+        ),
+        (
+            "maps",
+            "Random maps: the plan and the separation on maps nobody planned for (`bench.bench_maps`)",
+            md_maps,
         ),
         ("sitl", "sitl: vehicles per core (`bench.bench_sitl`)", md_sitl),
         ("live", "The live fleet, real time (`bench.bench_live --layers ...`)", md_live),
