@@ -31,6 +31,8 @@ from fleet.fleetfile import load
 from gcs.mission import plan_for
 
 FIRST_SEED = 1000
+#: Locational costs under this (m²) are nil: every target has an agent on it.
+COST_FLOOR = 1e-6
 
 
 def fly_map(args: tuple[int, int, float, str | None]) -> dict:
@@ -107,8 +109,9 @@ def summarize(rows: list[dict], duration_s: float) -> dict:
 
     closest = np.array([r["sep"]["closest_m"] for r in rows])
     feasible = [r for r in rows if r["feasible"]]
-    ratio = np.array([r["cost"] / r["own_cost"] for r in rows])
-    ratio_f = np.array([r["cost"] / r["own_cost"] for r in feasible]) if feasible else np.zeros(0)
+    # a ratio where Algorithm 1's cost is not nil (a sparse map can put an agent on every target)
+    ratio = np.array([r["cost"] / r["own_cost"] for r in rows if r["own_cost"] > COST_FLOOR])
+    ratio_f = np.array([r["cost"] / r["own_cost"] for r in feasible if r["own_cost"] > COST_FLOOR])
     return {
         "maps": len(rows),
         "closest_min_m": float(closest.min()),
@@ -128,8 +131,10 @@ def summarize(rows: list[dict], duration_s: float) -> dict:
         "law_worst_s": worst_s("law"),
         "feasible_maps": len(feasible),
         "cost_ratio_feasible_max": float(ratio_f.max()) if len(ratio_f) else None,
-        "cost_ratio_median": float(np.median(ratio)),
-        "cost_ratio_max": float(ratio.max()),
+        "cost_ratio_median": float(np.median(ratio)) if len(ratio) else None,
+        "cost_ratio_max": float(ratio.max()) if len(ratio) else None,
+        "cost_extra_max": float(max(r["cost"] - r["own_cost"] for r in rows)),
+        "feasible_unchanged": int(sum(r["cost"] == r["own_cost"] for r in feasible)),
         "blocked_maps": int(sum(r["blocked"] > 0 for r in rows)),
         "pushed_median": float(np.median([r["pushed"] for r in rows])),
     }
@@ -167,10 +172,10 @@ def print_report(doc: dict) -> None:
         f"ratio of medians {s['median_s'] / s['law_median_s']:.2f}"
     )
     print(
-        f"Algorithm 1's own plan keeps {doc['clear_m']:g} m on {s['feasible_maps']} of {s['maps']} maps; there the plan's "
-        f"locational cost is at most {s['cost_ratio_feasible_max']:.4f}x Algorithm 1's; over all maps median "
-        f"{s['cost_ratio_median']:.3f}x, worst {s['cost_ratio_max']:.3f}x; {s['blocked_maps']} map(s) with a zone too small "
-        f"for the distance (blocked)"
+        f"Algorithm 1's own plan keeps {doc['clear_m']:g} m on {s['feasible_maps']} of {s['maps']} maps, and the plan is "
+        f"Algorithm 1's on {s['feasible_unchanged']} of them (cost ratio at most {s['cost_ratio_feasible_max']}); over all "
+        f"maps the cost ratio is {s['cost_ratio_median']:.3f} (median), {s['cost_ratio_max']:.3f} at worst (at most "
+        f"{s['cost_extra_max']:.3f} m² more); {s['blocked_maps']} map(s) with a zone too small for the distance (blocked)"
     )
     print()
     print(
@@ -179,7 +184,7 @@ def print_report(doc: dict) -> None:
     for fam, f in doc["families"].items():
         print(
             f"{fam:10} {f['maps']:>4} {f['closest_min_m']:>9.3f} m {f['settled_30_s']:>12.0%} {_s(f['median_s']):>8} "
-            f"{_s(f['law_median_s']):>10} {f['feasible_maps']:>8} {f['cost_ratio_median']:>10.3f} {f['blocked_maps']:>7}"
+            f"{_s(f['law_median_s']):>10} {f['feasible_maps']:>8} {f['cost_ratio_median'] or 0:>10.3f} {f['blocked_maps']:>7}"
         )
 
 

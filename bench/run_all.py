@@ -306,9 +306,10 @@ def md_maps(doc: dict) -> list[str]:
         f"{sec(s['law_median_s'])} / {sec(s['law_worst_s'])} |",
         "",
         f"Ratio of the medians: {s['median_s'] / s['law_median_s']:.2f}. Algorithm 1's own plan keeps "
-        f"{doc['clear_m']:g} m on {s['feasible_maps']} of {s['maps']} maps; there the plan is Algorithm 1's and its "
-        f"locational cost {_v(s['cost_ratio_feasible_max'], '{:.4f}')}x at most; over all maps the cost is "
-        f"{s['cost_ratio_median']:.3f}x Algorithm 1's (median), {s['cost_ratio_max']:.3f}x at worst. "
+        f"{doc['clear_m']:g} m on {s['feasible_maps']} of {s['maps']} maps; on {s['feasible_unchanged']} of them the plan is "
+        f"Algorithm 1's exactly (locational cost ratio {_v(s['cost_ratio_feasible_max'], '{:.4f}')} at most); over all maps "
+        f"the cost is {_v(s['cost_ratio_median'], '{:.3f}')}x Algorithm 1's (median; where it is not nil), "
+        f"{_v(s['cost_ratio_max'], '{:.3f}')}x at worst, at most {s['cost_extra_max']:.3f} m² more. "
         f"{s['blocked_maps']} map(s) had a zone too small for the distance (`gcs plan` says so); median followers "
         f"pushed per map {s['pushed_median']:.0f}.",
         "",
@@ -318,7 +319,7 @@ def md_maps(doc: dict) -> list[str]:
     for fam, f in doc["families"].items():
         lines.append(
             f"| {fam} | {f['maps']} | {f['closest_min_m']:.3f} m | {f['settled_30_s']:.0%} | {sec(f['median_s'])} | "
-            f"{sec(f['law_median_s'])} | {f['feasible_maps']} | {f['cost_ratio_median']:.3f} | {f['blocked_maps']} |"
+            f"{sec(f['law_median_s'])} | {f['feasible_maps']} | {_v(f['cost_ratio_median'], '{:.3f}')} | {f['blocked_maps']} |"
         )
     return lines
 

@@ -51,10 +51,6 @@ YIELD_LEAD_S = 0.5
 PUSH_SLACK_M = 1e-6
 #: Feasibility tolerance of a candidate point, metres.
 TOL_M = 1e-9
-#: Lattice resolution of the stand-in search in a blocked zone, and how many times it is
-#: refined around its best point.
-BLOCKED_LATTICE = 16
-BLOCKED_REFINE = 3
 
 
 @dataclass(frozen=True)
@@ -196,28 +192,45 @@ def _blocked(
     candidates: np.ndarray,
     others: np.ndarray,
 ) -> Placement:
-    """No clear point: the point of the zone farthest from ``others`` (nearest the goal on ties),
-    searched on a lattice of the zone and refined twice around its best point."""
+    """No clear point: the point of the zone farthest from ``others`` (nearest the goal on ties).
 
-    def clearance(points: np.ndarray) -> np.ndarray:
-        return np.sqrt(((points[:, None, :] - others[None]) ** 2).sum(-1)).min(axis=1)
-
+    The distance to the nearest of ``others`` peaks over a triangle at a vertex of their
+    Voronoi diagram inside it, where one of its edges crosses the triangle's boundary, or at a
+    vertex of the triangle: all of those are tried, so the answer is exact."""
     inside = (candidates @ normals.T <= offsets + TOL_M).all(axis=1)
-    pool = np.vstack([_lattice(poly), candidates[inside]])
-    step = float(np.ptp(poly, axis=0).max()) / BLOCKED_LATTICE
-    for _ in range(BLOCKED_REFINE):
-        d = clearance(pool)
-        top = pool[d >= d.max() - 1e-9]
-        best = top[np.argmin(((top - goal) ** 2).sum(axis=1))]
-        offsets_grid = np.linspace(-step, step, 9)
-        local = best + np.array([[dx, dy] for dx in offsets_grid for dy in offsets_grid])
-        local = local[(local @ normals.T <= offsets + TOL_M).all(axis=1)]
-        pool = np.vstack([best[None], local])
-        step /= 4.0
-    d = clearance(pool)
+    pool = np.vstack([poly, _maximin_points(poly, others), candidates[inside]])
+    pool = pool[(pool @ normals.T <= offsets + TOL_M).all(axis=1)]
+    d = np.sqrt(((pool[:, None, :] - others[None]) ** 2).sum(-1)).min(axis=1)
     top = pool[d >= d.max() - 1e-9]
     pick = top[np.argmin(((top - goal) ** 2).sum(axis=1))]
     return _placement(pick, PLACED_BLOCKED, others)
+
+
+def _maximin_points(poly: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """``(P, 2)`` the points equidistant from three of ``others`` (circumcentres) and those of
+    the triangle's edge lines equidistant from two of them (they may lie outside it)."""
+    m = len(others)
+    out = [np.zeros((0, 2))]
+    if m >= 2:
+        i, j = np.triu_indices(m, 1)
+        mid = (others[i] + others[j]) / 2.0
+        axis = others[j] - others[i]  # the bisector: (x - mid) . axis = 0
+        edge = np.roll(poly, -1, axis=0) - poly
+        for k in range(3):  # poly[k] + t edge[k] on the bisector
+            den = axis @ edge[k]
+            ok = np.abs(den) > 1e-12
+            t = ((mid[ok] - poly[k]) * axis[ok]).sum(axis=1) / den[ok]
+            out.append(poly[k] + t[:, None] * edge[k])
+    if m >= 3:
+        i, j, k = np.array([(i, j, k) for i in range(m) for j in range(i + 1, m) for k in range(j + 1, m)]).T
+        p, qp, rp = others[i], others[j] - others[i], others[k] - others[i]
+        d = 2.0 * (qp[:, 0] * rp[:, 1] - qp[:, 1] * rp[:, 0])
+        ok = np.abs(d) > 1e-12
+        p, qp, rp, d = p[ok], qp[ok], rp[ok], d[ok]
+        q2, r2 = (qp**2).sum(axis=1), (rp**2).sum(axis=1)
+        centre = np.column_stack([rp[:, 1] * q2 - qp[:, 1] * r2, qp[:, 0] * r2 - rp[:, 0] * q2]) / d[:, None]
+        out.append(p + centre)
+    return np.vstack(out)
 
 
 def _nearest_on_edges(goal: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -291,12 +304,3 @@ def _candidates(goal: np.ndarray, poly: np.ndarray, others: np.ndarray, radius: 
             out.append(mid + h[:, None] * perp)
             out.append(mid - h[:, None] * perp)
     return np.vstack(out)
-
-
-def _lattice(poly: np.ndarray) -> np.ndarray:
-    """``(L, 2)`` a uniform lattice of the triangle ``poly`` (its vertices and edges included)."""
-    k = BLOCKED_LATTICE
-    i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
-    keep = i + j <= k
-    bary = np.column_stack([i[keep], j[keep], k - i[keep] - j[keep]]) / k
-    return bary @ poly

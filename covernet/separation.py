@@ -84,21 +84,23 @@ class SeparationParams:
     margin_m: kept beyond ``min_m`` at rest (``REST_SHARE`` of it by the cell, all of it by the
         plan).
     horizon_s: what an agent covers before its correction acts, as seconds of its own speed
-        towards the other (sensing age, control tick, link and autopilot latency).
+        towards the other: sensing age, control tick and link, and the autopilot's tracking lag
+        (a shaped vehicle at low speed stands 0.39 s of its speed on, at the leaders' gains
+        0.55 s).
     brake_m_s2: the deceleration the vehicle can count on (the autopilot's limit).
     sense_m: the range of the vehicle's traffic receiver (ADS-B In, Remote ID), metres. Its
         reports keep the vehicles within :func:`report_radius_m` (those that can matter at the
         two vehicles' speeds, at least ``NEAR_M``), and the speed is capped at what the range
-        lets a vehicle stop from (:func:`range_speed_m_s`: 12.5 m/s for 80 m, above the
+        lets a vehicle stop from (:func:`range_speed_m_s`: 12.9 m/s for 100 m, above the
         12.4 m/s the vehicles reach: WPNAV_SPEED and the tracking law's overshoot).
     max_speed_m_s: a lower cap on the speed a setpoint asks for, m/s (0: only the range's).
     """
 
     min_m: float = 1.0
     margin_m: float = 0.4
-    horizon_s: float = 0.3
+    horizon_s: float = 0.6
     brake_m_s2: float = 2.5
-    sense_m: float = 80.0
+    sense_m: float = 100.0
     max_speed_m_s: float = 0.0
 
     def __post_init__(self) -> None:

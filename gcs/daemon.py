@@ -600,6 +600,7 @@ class GroundStation:
             else round(self.sim_time_s() - self.coverage_start_sim_s, 3),
             "converged_s": self.converged_sim_s,
             "rejected_payloads": self.rejected,
+            "recorder": None if self.recorder is None else self.recorder.stats(),
             "agents": rows,
             "events": self.events[-20:],
         }

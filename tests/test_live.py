@@ -180,6 +180,7 @@ class LiveFleet:
         self.fleet = load(self.path)
         self.original = self.path.read_text()
         self.procs: dict[str, Process] = {}
+        self.started: dict[str, int] = {}  # how many of each were started (one log each)
         self.expected_dead: set[str] = set()
         fleet_arg = ["--fleet", str(self.path)]
         self.start("router", ["-m", "gcs", "router", *fleet_arg])
@@ -187,13 +188,19 @@ class LiveFleet:
         others = ",".join(str(a) for a in range(1, 22) if a != VICTIM)
         self.start("bridges", ["-m", "agent_bridge", *fleet_arg, "--ids", others])
         self.start_victim()
-        self.start("gcs", ["-m", "gcs", "run", *fleet_arg, "--record", str(tmp / "gcs-1.mcap")])
+        self.gcs_log = self.start_gcs()
         self.session = open_client(self.fleet.zenoh.router, None, 30.0)
 
     def start(self, name: str, args: list[str]) -> Process:
-        n = sum(1 for k in self.procs if k.startswith(name))
+        n = self.started[name] = self.started.get(name, -1) + 1
         self.procs[name] = proc = Process(args, self.tmp / f"{name}-{n}.log")
         return proc
+
+    def start_gcs(self) -> Path:
+        """``gcs run`` recording to a file of its own (a rerun test kills a later gcs); its path."""
+        record = self.tmp / f"gcs-{self.started.get('gcs', -1) + 2}.mcap"
+        self.start("gcs", ["-m", "gcs", "run", "--fleet", str(self.path), "--record", str(record)])
+        return record
 
     def start_victim(self) -> Process:
         v = self.fleet.vehicle(VICTIM)
@@ -361,25 +368,26 @@ def _log_summary(path: Path) -> tuple[int, dict, str]:
 
 def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet) -> None:
     old = live.status()
-    live.procs["gcs"].kill()  # SIGKILL: no landing, no closing of its flight log
+    killed, killed_log = live.procs["gcs"], live.gcs_log
+    killed.kill()  # SIGKILL: no landing, no closing of its flight log
     killed_at_sim_s = old["sim_time_s"]
     live.expected_dead = {"gcs"}
     time.sleep(3.0)  # the fleet goes on covering on its own meanwhile
-    live.start(
-        "gcs", ["-m", "gcs", "run", "--fleet", str(live.path), "--record", str(live.tmp / "gcs-2.mcap")]
-    )
+    live.gcs_log = live.start_gcs()
 
     # the killed gcs's log: read up to the kill (less a second), with a warning; repair makes it whole
-    rc, doc, err = _log_summary(live.tmp / "gcs-1.mcap")
+    rc, doc, err = _log_summary(killed_log)
     assert rc == 0, err
     assert doc["complete"] is False and doc["warning"]
-    assert doc["log"]["end_s"] >= killed_at_sim_s - 1.5, (doc["log"], killed_at_sim_s)
-    assert doc["flight"]["converged_0p5_s"] is not None
+    why = (doc["log"], killed_at_sim_s, old["recorder"], killed.log()[-3000:])
+    assert doc["log"]["end_s"] >= killed_at_sim_s - 1.5, why
+    assert doc["log"]["messages"] >= 0.9 * old["recorder"]["messages"], why
+    assert doc["flight"]["converged_0p5_s"] is not None, why
     kinds = {e["kind"] for e in doc["events"]}
     assert {"stage", "converged", "mission"} <= kinds, kinds
-    repaired = live.tmp / "gcs-1.fixed.mcap"
+    repaired = killed_log.with_suffix(".fixed.mcap")
     out = subprocess.run(
-        [sys.executable, "-m", "gcs", "log", "repair", str(live.tmp / "gcs-1.mcap"), "--out", str(repaired)],
+        [sys.executable, "-m", "gcs", "log", "repair", str(killed_log), "--out", str(repaired)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -478,9 +486,7 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
         far = max(np.linalg.norm(np.subtract(second[a].pos_m, desired[a - 1])) for a in second)
         assert far > 2.0, far  # the new plan was not reached without a gcs
     finally:  # pass or fail, the fleet the next tests share gets its gcs back
-        live.start(
-            "gcs", ["-m", "gcs", "run", "--fleet", str(live.path), "--record", str(live.tmp / "gcs-3.mcap")]
-        )
+        live.gcs_log = live.start_gcs()
         live.expected_dead = set()
 
     def covering(s: dict) -> bool:
@@ -617,7 +623,7 @@ def test_sigterm_lands_the_fleet(live: LiveFleet) -> None:
     log = gcs.log()
     assert "still armed" not in log
     assert "land: gcs stopping" in log
-    rc, doc, err = _log_summary(live.tmp / "gcs-3.mcap")  # the last gcs, closed cleanly: a complete log
+    rc, doc, err = _log_summary(live.gcs_log)  # the last gcs, closed cleanly: a complete log
     assert rc == 0, err
     assert doc["complete"] is True and doc["warning"] is None
     assert any(e["text"].startswith("land") for e in doc["events"])

@@ -14,14 +14,15 @@ from covernet import geometry, placement
 from covernet.law import FleetLaw, FollowerLaw
 from covernet.mapgen import FAMILIES, random_map
 from covernet.network import build_network
-from covernet.placement import Clearance, place, ranks, ranks_from_in_neighbours, shrunk_simplex
+from covernet.placement import place, ranks, ranks_from_in_neighbours, shrunk_simplex
 from covernet.planning import ZONE_REGENERATED, plan
 from covernet.regeneration import Regenerator
+from covernet.separation import SeparationParams, clearance_of
 from covernet.targets import Targets
 from covernet.zones import TargetIndex
 
 EPS = 1e-3
-CLEAR = Clearance(1.4)
+CLEAR = clearance_of(SeparationParams())  # 1.4 m, as the default mission's
 NET = build_network(SQUARE, [0.0, 0.0], 3, altitude_m=10.0)
 MAPS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -196,12 +196,12 @@ def test_the_sensor_reports_who_can_matter_at_the_two_speeds() -> None:
     fast = report_radius_m(P, 8.0, 0.0)
     assert fast == pytest.approx(REST + 2 * stop_room_m(P, 8.0) + P.horizon_s * 8.0 + 1.0)
     assert report_radius_m(P, 30.0, 30.0) == pytest.approx(P.sense_m)
-    pos = np.array([[0.0, 0, 10], [11.0, 0, 10], [30.0, 0, 10], [41.0, 0, 10]])
+    pos = np.array([[0.0, 0, 10], [11.0, 0, 10], [30.0, 0, 10], [45.0, 0, 10]])
     still = np.zeros((4, 3))
     a, b = reported_pairs(pos, still, P)
     assert len(a) == 0  # 11 m and more apart, all at rest
     moving = np.array([[8.0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]])
-    a, b = reported_pairs(pos, moving, P)  # 34.9 m at 8 m/s
+    a, b = reported_pairs(pos, moving, P)  # 42.1 m at 8 m/s
     level = pos.copy()
     level[1, 2] = 13.0  # one 3 m higher is at another level: not reported
     assert {(int(x), int(y)) for x, y in zip(*reported_pairs(level, moving, P), strict=True)} == {(0, 2)}
@@ -359,7 +359,7 @@ def test_a_hold_point_is_only_pushed_away_from_a_vehicle_too_close() -> None:
 
 
 def test_the_speed_cap_keeps_a_setpoint_within_its_braking_distance() -> None:
-    """The sensor's range caps every setpoint (12.5 m/s for 80 m), max_speed_m_s lower; a hold
+    """The sensor's range caps every setpoint (12.9 m/s for 100 m), max_speed_m_s lower; a hold
     point is not capped."""
     pos = np.array([0.0, 0.0, 10.0])
     far = np.array([30.0, 40.0, 12.0])
@@ -387,9 +387,8 @@ def test_the_range_speed_is_the_speed_whose_report_radius_is_the_range() -> None
         if sense > NEAR_M:
             assert report_radius_m(params, v, v) == pytest.approx(sense)
             assert report_radius_m(params, 0.9 * v, 0.9 * v) < sense
-    assert range_speed_m_s(P) == pytest.approx(
-        12.54, abs=0.01
-    )  # above what the vehicles fly: no cap in practice
-    assert range_speed_m_s(SeparationParams(sense_m=8.0)) == pytest.approx(2.62, abs=0.01)
+    # above what the vehicles fly (12.4 m/s): no cap in practice
+    assert range_speed_m_s(P) == pytest.approx(12.93, abs=0.01)
+    assert range_speed_m_s(SeparationParams(sense_m=8.0)) == pytest.approx(1.87, abs=0.01)
     with pytest.raises(ValueError, match="max_speed_m_s"):
         SeparationParams(max_speed_m_s=-1.0)
