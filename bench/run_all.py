@@ -521,6 +521,10 @@ def main(argv: list[str] | None = None) -> int:
             started = time.monotonic()
             results[part] = globals()[f"part_{part}"](Path(tmp), args.quick)
             durations[part] = time.monotonic() - started
+            if args.json:  # what is done survives a run stopped later
+                args.json.write_text(
+                    json.dumps({"machine": info, "results": results, "durations_s": durations}, indent=1)
+                )
     command = (
         "bench/run"
         + (" --quick" if args.quick else "")
@@ -529,7 +533,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args.out.write_text(render(results, info, command, durations))
     if args.json:
-        args.json.write_text(json.dumps({"machine": info, "results": results}, indent=1))
+        args.json.write_text(
+            json.dumps({"machine": info, "results": results, "durations_s": durations}, indent=1)
+        )
     say(f"wrote {args.out} ({sum(durations.values()):.0f} s)")
     return 0
 
