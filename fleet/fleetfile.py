@@ -21,6 +21,7 @@ flown. Every error is one line naming the file and the field, e.g.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import tomllib
@@ -39,7 +40,9 @@ from covernet.separation import SeparationParams
 from covernet.targets import BUILTIN_SHAPES, Targets, builtin, load_csv
 from fleet.codecs import GCS_LOSS_POLICIES
 from fleet.errors import FleetFileError
-from fleet.signing import SigningKeyError, read_key_file
+from fleet.signing import SigningKeyError, read_key_file, world_readable
+
+log = logging.getLogger(__name__)
 
 #: The built-in default mission, shipped with the repository.
 DEFAULT_FLEET_PATH = Path(__file__).resolve().parent.parent / "deploy" / "fleet.toml"
@@ -432,10 +435,12 @@ def _signing_key(path: Path, data: dict[str, Any]) -> tuple[bytes | None, Path |
         t.fail("signing_key_file", "must be the path of a key file")
     key_path = (path.parent / name).resolve()
     try:
-        return read_key_file(key_path), key_path
+        key = read_key_file(key_path)
     except SigningKeyError as exc:
         t.fail("signing_key_file", str(exc))
-    raise AssertionError("unreachable")
+    if world_readable(key_path):
+        log.warning("%s: others than its owner can read this signing key (chmod 600 it)", key_path)
+    return key, key_path
 
 
 def _vehicles(path: Path, data: Any, network: Network) -> tuple[Vehicle, ...]:

@@ -8,6 +8,8 @@ signing. The generated dialect is imported directly, so nothing depends on ``mav
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import time
 from dataclasses import dataclass, field
 
@@ -15,6 +17,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 #: MAVLink 2 signing timestamps count 10 microsecond units from 2015-01-01 00:00:00 UTC.
 SIGNING_EPOCH_UNIX_S = 1420070400
+#: Signed streams (link id, system, component) whose last timestamp a receiver keeps; past it
+#: the stream heard least recently is forgotten. Only packets that carry a valid signature
+#: open a stream, so the table holds the key's holders, never an attacker's inventions.
+MAX_SIGNING_STREAMS = 1024
+#: A new stream's first timestamp may lag the receiver's clock by this much (MAVLink's rule).
+NEW_STREAM_LAG = 6000 * 1000
 
 
 def signing_timestamp(now_unix_s: float | None = None) -> int:
@@ -43,6 +51,37 @@ class LinkStats:
         return self.bad_data + self.bad_signature + self.unknown_id + self.truncated + self.foreign
 
 
+class _Codec(mavlink2.MAVLink):
+    """pymavlink's codec with the C reference's order of signature checks.
+
+    pymavlink records a stream's timestamp before it checks the HMAC, so one forged datagram
+    with timestamp 2**48 - 1 on a genuine stream makes every later genuine packet a replay.
+    Here the HMAC is checked first (in constant time), and only a packet that carries it moves
+    any state: the stream's timestamp, the stream table and the link's own clock."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        signing = self.signing
+        digest = hashlib.sha256(signing.secret_key)
+        digest.update(msgbuf[:-6])
+        if not hmac.compare_digest(digest.digest()[:6], bytes(msgbuf[-6:])):
+            return False
+        low, high = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = low + (high << 32)
+        streams = signing.stream_timestamps
+        key = (msgbuf[-13], srcSystem, srcComponent)
+        last = streams.pop(key, None)
+        if last is not None and timestamp <= last:
+            streams[key] = last
+            return False  # a replay (or a packet reordered behind a newer one)
+        if last is None and timestamp + NEW_STREAM_LAG < signing.timestamp:
+            return False  # a new stream that starts over a minute in the past
+        streams[key] = timestamp  # re-inserted: the dict's order is the streams' recency
+        while len(streams) > MAX_SIGNING_STREAMS:
+            del streams[next(iter(streams))]
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
 class MavLink:
     """One end of a MAVLink 2 link.
 
@@ -56,7 +95,7 @@ class MavLink:
     def __init__(
         self, system_id: int, component_id: int = 1, signing_key: bytes | None = None, link_id: int = 0
     ) -> None:
-        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav = _Codec(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         if signing_key is not None:
@@ -133,6 +172,10 @@ class MavLink:
 
     def pack(self, msg) -> bytes:
         """Encode a message (with this end's next sequence number, signed if the link is)."""
+        signing = self.mav.signing
+        if signing.sign_outgoing:
+            # the timestamp follows the wall clock (mavlink.io), never behind what was sent
+            signing.timestamp = max(signing.timestamp, signing_timestamp())
         buf = msg.pack(self.mav)
         # pymavlink advances the sequence in send(), which this sans-IO transport never calls
         self.mav.seq = (self.mav.seq + 1) % 256

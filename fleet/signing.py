@@ -16,6 +16,8 @@ from pathlib import Path
 from fleet.errors import FleetError
 
 KEY_BYTES = 32
+#: A key file is 64 hex digits and some whitespace: anything larger is not one (/dev/zero).
+MAX_KEY_FILE_BYTES = 4096
 
 
 class SigningKeyError(FleetError):
@@ -23,17 +25,24 @@ class SigningKeyError(FleetError):
 
 
 def read_key_file(path: str | Path) -> bytes:
-    """The 32-byte key in ``path``.
+    """The 32-byte key in ``path`` (at most ``MAX_KEY_FILE_BYTES`` of it are read).
 
     Raises:
-        SigningKeyError: the file is missing, unreadable, or does not hold 64 hex digits.
+        SigningKeyError: the file is missing, unreadable, too large, or does not hold 64 hex
+            digits.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else "not a text file"
-        raise SigningKeyError(f"{path}: cannot read the signing key ({reason})") from None
+        with path.open("rb") as f:
+            raw = f.read(MAX_KEY_FILE_BYTES + 1)
+    except OSError as exc:
+        raise SigningKeyError(f"{path}: cannot read the signing key ({exc.strerror or exc})") from None
+    if len(raw) > MAX_KEY_FILE_BYTES:
+        raise SigningKeyError(f"{path}: not a signing key file (over {MAX_KEY_FILE_BYTES} bytes)")
+    try:
+        text = raw.decode("ascii").strip()
+    except UnicodeDecodeError:
+        raise SigningKeyError(f"{path}: cannot read the signing key (not a text file)") from None
     try:
         key = bytes.fromhex("".join(text.split()))
     except ValueError:

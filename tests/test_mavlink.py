@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
+import secrets
+import struct
+import time
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from fleet.mavlink import MavLink
+from fleet.mavlink import MAX_SIGNING_STREAMS, MavLink, signing_timestamp
 
 M = mavlink2
 
@@ -65,3 +70,57 @@ def test_a_udpout_link_takes_only_its_vehicles_datagrams() -> None:
         conn.close()
         vehicle.close()
         impostor.close()
+
+
+# --- signing: the HMAC first, then the stream's state --------------------------------------------
+
+
+def _signed_timestamp(packet: bytes) -> int:
+    low, high = struct.unpack("<IH", packet[-12:-6])
+    return low + (high << 32)
+
+
+def test_a_forged_datagram_moves_no_signing_state_and_the_link_stays_open() -> None:
+    """pymavlink records a stream's timestamp before checking the HMAC: one datagram without
+    the key, on the gcs's stream with timestamp 2**48 - 1, made every genuine packet after it a
+    replay. Forged datagrams on new streams grew the table without bound."""
+    key = secrets.token_bytes(32)
+    gcs, vehicle = MavLink(255, 190, key), MavLink(1, 1, key)
+    assert len(vehicle.feed(gcs.pack(_heartbeat()))) == 1
+    table = dict(vehicle.mav.signing.stream_timestamps)
+    clock = vehicle.mav.signing.timestamp
+    forger = MavLink(255, 190, secrets.token_bytes(32))  # the gcs's ids, not its key
+    forger.mav.signing.timestamp = 2**48 - 2
+    assert vehicle.feed(forger.pack(_heartbeat())) == []
+    for sysid in range(1, 256):  # new stream keys, none with the key
+        assert vehicle.feed(MavLink(sysid, 77, secrets.token_bytes(32)).pack(_heartbeat())) == []
+    assert vehicle.stats.bad_signature == 256
+    assert vehicle.mav.signing.stream_timestamps == table
+    assert vehicle.mav.signing.timestamp == clock
+    for _ in range(5):  # the genuine stream is still answered
+        assert [m.get_type() for m in vehicle.feed(gcs.pack(_heartbeat()))] == ["HEARTBEAT"]
+
+
+def test_a_replay_is_refused_and_the_stream_table_is_bounded() -> None:
+    key = secrets.token_bytes(32)
+    gcs, vehicle = MavLink(255, 190, key), MavLink(1, 1, key)
+    packet = gcs.pack(_heartbeat())
+    assert len(vehicle.feed(packet)) == 1
+    assert vehicle.feed(packet) == []  # the same timestamp again
+    assert len(vehicle.feed(gcs.pack(_heartbeat()))) == 1
+    for k in range(MAX_SIGNING_STREAMS + 300):  # key holders on many streams
+        assert len(vehicle.feed(MavLink(1 + k % 255, 1 + k // 255, key).pack(_heartbeat()))) == 1
+    assert len(vehicle.mav.signing.stream_timestamps) == MAX_SIGNING_STREAMS
+    assert len(vehicle.feed(gcs.pack(_heartbeat()))) == 1  # the oldest forgotten, a new one taken
+
+
+def test_the_signing_timestamp_follows_the_wall_clock() -> None:
+    """mavlink.io: the timestamp is the time since 2015 in 10 µs units (pymavlink adds one per
+    packet from the link's start)."""
+    link = MavLink(255, 190, secrets.token_bytes(32))
+    before = signing_timestamp()
+    time.sleep(0.05)
+    stamps = [_signed_timestamp(link.pack(_heartbeat())) for _ in range(50)]
+    assert stamps[0] >= before + 5_000
+    assert all(b > a for a, b in itertools.pairwise(stamps))
+    assert abs(stamps[-1] - signing_timestamp()) < 100_000

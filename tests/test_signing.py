@@ -123,3 +123,50 @@ def test_a_signed_fleet_flies_with_gcs_up(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     assert doc["flight"]["converged_0p5_s"] <= 15.0
     assert doc["processes"]["sitl"]["dropped"] == 0  # nobody on the fleet sent an unsigned packet
+
+
+def test_a_forged_datagram_does_not_lock_a_signed_client_out(tmp_path: Path) -> None:
+    """One datagram without the key, on the client's own stream with timestamp 2**48 - 1: the
+    sitl checks the HMAC before it touches the stream, so the client is still answered."""
+    key = secrets.token_bytes(32)
+    fleet_path = _signed_fleet(tmp_path, key)
+    port = load(fleet_path).vehicle(1).port
+    sitl = Process(["-m", "sitl.cli", "--fleet", str(fleet_path), "--no-world"], tmp_path / "sitl.log")
+    good = _client(port, key)
+    try:
+        good.connect()
+        assert good.set_mode(GUIDED).result == M.MAV_RESULT_ACCEPTED
+        forger = MavLink(255, 190, secrets.token_bytes(32))  # the client's ids and link id
+        forger.mav.signing.timestamp = 2**48 - 2
+        forged = forger.pack(
+            M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, LOITER, 0, 0, 0, 0, 0)
+        )
+        good.send_raw(forged)  # from the client's own address, the worst case
+        time.sleep(0.3)
+        assert good.now("HEARTBEAT").custom_mode == GUIDED
+        for mode in (LOITER, GUIDED):
+            ack = good.set_mode(mode)
+            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+    finally:
+        good.close()
+        assert sitl.stop() == 0
+
+
+def test_a_key_file_that_is_not_one_is_refused_at_once_and_an_open_one_warned_of(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    key = secrets.token_bytes(32)
+    path = _signed_fleet(tmp_path, key)
+    text = path.read_text()
+    path.write_text(text.replace('signing_key_file = "fleet.key"', 'signing_key_file = "/dev/zero"'))
+    with pytest.raises(FleetFileError, match=r"vehicles\.signing_key_file.*over 4096 bytes"):
+        load(path)  # 4 kB of it read, not zeros until the memory runs out
+    path.write_text(text)
+    (tmp_path / "fleet.key").chmod(0o600)
+    with caplog.at_level("WARNING", logger="fleet.fleetfile"):
+        load(path)
+    assert not caplog.records
+    (tmp_path / "fleet.key").chmod(0o644)
+    with caplog.at_level("WARNING", logger="fleet.fleetfile"):
+        assert load(path).signing_key == key
+    assert any("others than its owner can read" in r.getMessage() for r in caplog.records)
