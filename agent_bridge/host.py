@@ -137,6 +137,11 @@ class BridgeHost:
             if self.rejected <= 10 or self.rejected % 1000 == 0:
                 log.warning("rejected a %s payload (%d so far): %s", kind, self.rejected, exc)
             return False
+        except Exception:  # a payload no decoder foresaw: counted, never the end of the bridges
+            self.rejected += 1
+            if self.rejected <= 10 or self.rejected % 1000 == 0:
+                log.exception("unexpected error on a %s payload (%d rejected so far)", kind, self.rejected)
+            return False
 
     def _mission_payload(self, payload: bytes) -> None:
         self._take_mission(Mission.decode(payload))

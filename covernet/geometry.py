@@ -12,6 +12,10 @@ import numpy as np
 
 from covernet.errors import GeometryError
 
+#: The largest coordinate of a map, metres: a point farther than 1,000 km from the map's origin
+#: is an error (in a fleet file, a target file or a payload), not a place to fly to.
+MAX_COORD_M = 1.0e6
+
 #: Barycentric coordinates down to ``-INSIDE_TOL`` count as inside: simplices are closed sets
 #: (the paper's convex hulls), and a point on a shared face belongs to both neighbours.
 INSIDE_TOL = 1e-9

@@ -11,17 +11,21 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from covernet.errors import TargetError
+from covernet.geometry import MAX_COORD_M
 
 BUILTIN_SHAPES = ("ellipse", "circles", "triangle", "uniform")
 #: The uniform shape fills the disc of this radius, times the scale (inside the inscribed circle).
 UNIFORM_RADIUS = 0.95
 CSV_HEADER = ("x", "y", "z", "intensity")
+#: About 8 million targets: a larger target file is refused before it is read.
+MAX_TARGET_FILE_BYTES = 256 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -144,8 +148,12 @@ def load_csv(path: str | Path) -> Targets:
     path = Path(path)
     try:
         handle = path.open(newline="", encoding="utf-8")
+        size = os.fstat(handle.fileno()).st_size
     except OSError as exc:
         raise TargetError(f"{path}: cannot read the target file ({exc.strerror})") from exc
+    if size > MAX_TARGET_FILE_BYTES:
+        handle.close()
+        raise TargetError(f"{path}: a target file of {size:,} bytes (at most {MAX_TARGET_FILE_BYTES:,})")
     rows: list[list[float]] = []
     with handle:
         reader = csv.reader(handle)
@@ -172,6 +180,8 @@ def load_csv(path: str | Path) -> Targets:
                     raise TargetError(f"{path} line {line}: not a number in {','.join(row)!r}") from None
                 if not all(math.isfinite(v) for v in values):
                     raise TargetError(f"{path} line {line}: values must be finite")
+                if max(abs(v) for v in values[:3]) > MAX_COORD_M:
+                    raise TargetError(f"{path} line {line}: a coordinate beyond {MAX_COORD_M:g} m")
                 if not 0.0 < values[3] <= 1.0:
                     raise TargetError(f"{path} line {line}: intensity {row[3].strip()} is outside (0, 1]")
                 rows.append(values)

@@ -28,11 +28,14 @@ import numpy as np
 from covernet import geometry
 from covernet.separation import SeparationParams
 from fleet.errors import FleetError
+from fleet.ids import MAX_AGENT_ID, parse_agent_id
 
 #: Largest payload a decoder accepts, bytes (a 10^6-target answer is 32 MB).
 MAX_PAYLOAD = 64 * 1024 * 1024
+#: A zone query is a few vertices: anything larger is refused before it is parsed.
+MAX_QUERY_BYTES = 4096
 #: Largest coordinate magnitude accepted anywhere, metres: well past any real mission.
-MAX_COORD_M = 1.0e6
+MAX_COORD_M = geometry.MAX_COORD_M
 
 TARGETS_MAGIC = b"CNTG"
 TARGETS_VERSION = 1
@@ -86,16 +89,17 @@ def _points(value: Any, key: str, dims: tuple[int, ...], count: int | None = Non
     if not isinstance(value, list) or not value or len(value) > 1_000_000:
         raise CodecError(f"{key}: not a list of points")
     rows = []
+    first = value[0]
     for row in value:
         if not isinstance(row, list) or len(row) not in dims:
             raise CodecError(f"{key}: each point is a list of {' or '.join(map(str, dims))} numbers")
+        if len(row) != len(first):
+            raise CodecError(f"{key}: points of mixed dimension")
         for c in row:
             if isinstance(c, bool) or not isinstance(c, (int, float)):
                 raise CodecError(f"{key}: coordinates must be numbers")
         rows.append(row)
     arr = np.array(rows, dtype=float)
-    if arr.ndim != 2:
-        raise CodecError(f"{key}: points of mixed dimension")
     if not np.isfinite(arr).all() or np.abs(arr).max() > MAX_COORD_M:
         raise CodecError(f"{key}: coordinates must be finite and within {MAX_COORD_M:g} m")
     if count is not None and len(arr) != count:
@@ -122,6 +126,8 @@ class ZoneQuery:
 
     @staticmethod
     def decode(payload: bytes) -> ZoneQuery:
+        if len(payload) > MAX_QUERY_BYTES:
+            raise CodecError(f"zone query of {len(payload)} bytes (at most {MAX_QUERY_BYTES})")
         doc = _json(payload)
         zone = _points(doc.get("zone"), "zone", (2, 3))
         if len(zone) != zone.shape[1] + 1:
@@ -188,9 +194,12 @@ class ZoneTargets:
 MISSION_FORMAT = "covernet.mission/1"
 #: Vehicles one proximity report may hold.
 MAX_NEARBY = 1024
-#: The largest agent id a payload may name.
-MAX_AGENT_ID = 10_000_000
 PHASES = ("standby", "coverage", "hold", "land", "rtl")
+#: The ranges (inclusive) of the mission's rates and times, in the fleet file and on the wire:
+#: a bridge sleeps 1/rate between ticks and scales every wait by the time scale.
+SETPOINT_RATE_HZ_RANGE = (1.0, 100.0)
+TIME_SCALE_RANGE = (0.01, 100.0)
+STALE_AFTER_S_RANGE = (0.01, 3600.0)
 #: The zone centroid's forms (the fleet file's ``mission.centroid``).
 CENTROID_FORMS = ("weighted", "count")
 #: What bridges in coverage do when the ground station vanishes (the fleet file's
@@ -305,9 +314,9 @@ class Mission:
             raise CodecError("agents: not a table of agents")
         agents: dict[int, AgentSpec] = {}
         for key, entry in raw_agents.items():
-            if not key.isdigit() or not isinstance(entry, dict):
-                raise CodecError(f"agents: bad entry {key!r}")
-            agent_id = int(key)
+            the_id = parse_agent_id(key)
+            if the_id is None or not isinstance(entry, dict):
+                raise CodecError(f"agents: bad entry {key[:20]!r}")
             role = entry.get("role")
             if role not in ("boundary", "core", "follower"):
                 raise CodecError(f"agents.{key}.role: boundary, core or follower")
@@ -327,7 +336,7 @@ class Mission:
             sid = entry.get("system_id", 0)
             if isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 255:
                 raise CodecError(f"agents.{key}.system_id: 0..255")
-            agents[agent_id] = AgentSpec(agent_id, role, tuple(nbrs), target, sid)
+            agents[the_id] = AgentSpec(the_id, role, tuple(nbrs), target, sid)
         for a in agents.values():
             for j in a.in_neighbours:
                 if j not in agents:
@@ -339,10 +348,10 @@ class Mission:
             dim=dim,
             altitude_m=_number(doc, "altitude_m"),
             epsilon=_number(doc, "epsilon", limit=0.5),
-            setpoint_rate_hz=_positive(doc, "setpoint_rate_hz", 1000.0),
-            time_scale=_positive(doc, "time_scale", 100.0),
+            setpoint_rate_hz=_within(doc, "setpoint_rate_hz", SETPOINT_RATE_HZ_RANGE),
+            time_scale=_within(doc, "time_scale", TIME_SCALE_RANGE),
             sensor_margin_m=_number(doc, "sensor_margin_m", 0.0),
-            stale_after_s=_positive(doc, "stale_after_s", 3600.0),
+            stale_after_s=_within(doc, "stale_after_s", STALE_AFTER_S_RANGE),
             agents=agents,
             separation=_separation(doc.get("separation")),
             on_gcs_loss=_choice(doc, "on_gcs_loss", GCS_LOSS_POLICIES, "continue"),
@@ -387,10 +396,10 @@ def _count(doc: dict[str, Any], key: str) -> int:
     return value
 
 
-def _positive(doc: dict[str, Any], key: str, limit: float) -> float:
-    value = _number(doc, key, limit=limit)
-    if value <= 0:
-        raise CodecError(f"{key}: must be > 0")
+def _within(doc: dict[str, Any], key: str, bounds: tuple[float, float]) -> float:
+    value = _number(doc, key)
+    if not bounds[0] <= value <= bounds[1]:
+        raise CodecError(f"{key}: {value:g} is not within {bounds[0]:g}..{bounds[1]:g}")
     return value
 
 
@@ -503,11 +512,15 @@ class Coverage:
         ).encode()
 
     @staticmethod
-    def decode(payload: bytes) -> Coverage:
+    def decode(payload: bytes, expected_id: int | None = None) -> Coverage:
+        """The report in ``payload``; with ``expected_id`` (the id in the key it came on), one
+        that names another agent is refused: a bridge may speak only for itself."""
         doc = _json(payload)
         agent_id = doc.get("id")
         if isinstance(agent_id, bool) or not isinstance(agent_id, int) or agent_id < 1:
             raise CodecError("id: not an agent id")
+        if expected_id is not None and agent_id != expected_id:
+            raise CodecError(f"id: {agent_id} published on agent {expected_id}'s key")
         raw = doc.get("weights", {})
         if not isinstance(raw, dict) or len(raw) > 8:
             raise CodecError("weights: not a table")

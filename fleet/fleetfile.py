@@ -38,12 +38,14 @@ from covernet.layout import grid_positions, reference_grid
 from covernet.network import Network, build_network
 from covernet.separation import SeparationParams
 from covernet.targets import BUILTIN_SHAPES, Targets, builtin, load_csv
-from fleet.codecs import GCS_LOSS_POLICIES
+from fleet.codecs import GCS_LOSS_POLICIES, SETPOINT_RATE_HZ_RANGE
 from fleet.errors import FleetFileError
 from fleet.signing import SigningKeyError, read_key_file, world_readable
 
 log = logging.getLogger(__name__)
 
+#: A fleet file is a few kB; one larger than this is refused before it is parsed.
+MAX_FLEET_FILE_BYTES = 1_000_000
 #: The built-in default mission, shipped with the repository.
 DEFAULT_FLEET_PATH = Path(__file__).resolve().parent.parent / "deploy" / "fleet.toml"
 
@@ -267,6 +269,8 @@ class _Table:
             self.fail(key, "must be a list of [x, y] or [x, y, z] points")
         if arr.ndim != 2 or arr.shape[1] not in dims or not np.isfinite(arr).all():
             self.fail(key, f"must be a list of points with {' or '.join(map(str, dims))} finite coordinates")
+        if np.abs(arr).max(initial=0.0) > geometry.MAX_COORD_M:
+            self.fail(key, f"coordinates must lie within {geometry.MAX_COORD_M:g} m of the map's origin")
         return arr
 
     def point(self, key: str, dim: int, default: Any = ...) -> np.ndarray:
@@ -277,6 +281,8 @@ class _Table:
             self.fail(key, f"must be a point of {dim} numbers")
         if arr.shape != (dim,) or not np.isfinite(arr).all():
             self.fail(key, f"must be a point of {dim} finite numbers (got {value!r})")
+        if np.abs(arr).max() > geometry.MAX_COORD_M:
+            self.fail(key, f"coordinates must lie within {geometry.MAX_COORD_M:g} m of the map's origin")
         return arr
 
     def finish(self) -> None:
@@ -336,8 +342,9 @@ def _mission(path: Path, data: Any) -> Mission:
     if centroid not in ("weighted", "count"):
         t.fail("centroid", f"must be 'weighted' or 'count' (got {centroid!r})")
     rate = t.positive("setpoint_rate_hz", 20.0)
-    if rate > 400:
-        t.fail("setpoint_rate_hz", f"must be <= 400 (got {rate})")
+    low_hz, high_hz = SETPOINT_RATE_HZ_RANGE
+    if not low_hz <= rate <= high_hz:
+        t.fail("setpoint_rate_hz", f"must lie in {low_hz:g}..{high_hz:g} Hz (got {rate:g})")
     sigma = t.positive("regeneration_sigma_m", 2.0)
     resolution = t.get("regeneration_resolution", 6, "int")
     if not 1 <= resolution <= 40:
@@ -451,6 +458,8 @@ def _vehicles(path: Path, data: Any, network: Network) -> tuple[Vehicle, ...]:
     if spawn not in ("grid", "list"):
         t.fail("spawn", f"must be 'grid' or 'list' (got {spawn!r})")
     spacing = t.positive("spacing_m", 5.0)
+    if spacing > 1000.0:
+        t.fail("spacing_m", f"must be at most 1000 m (got {spacing:g})")
     origin = t.point("origin", 2, [0.0, 0.0])
     host = t.get("mavlink_host", "127.0.0.1", "str")
     base = _port(t, "mavlink_base_port", 5760)
@@ -544,6 +553,8 @@ def _world(path: Path, data: Any, dim: int) -> World:
     if not 1 <= count <= 10_000_000:
         t.fail("count", f"must lie in 1..10000000 (got {count})")
     seed = t.get("seed", 1, "int")
+    if not 0 <= seed < 2**63:
+        t.fail("seed", f"must be a whole number in 0..2**63-1 (got {seed})")
     h = _Table(path, "world.home", t.get("home", {}, "table"))
     lat = h.get("latitude_deg", -35.363261, "float")
     lon = h.get("longitude_deg", 149.165230, "float")
@@ -585,15 +596,22 @@ def load(path: str | Path | None = None) -> Fleet:
     """
     path = Path(path) if path is not None else DEFAULT_FLEET_PATH
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as f:
+            data = f.read(MAX_FLEET_FILE_BYTES + 1)
     except FileNotFoundError:
         raise FleetFileError(f"{path}: no such fleet file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FleetFileError(f"{path}: cannot read the fleet file ({exc})") from None
+    except OSError as exc:
+        raise FleetFileError(f"{path}: cannot read the fleet file ({exc.strerror or exc})") from None
+    if len(data) > MAX_FLEET_FILE_BYTES:
+        raise FleetFileError(f"{path}: not a fleet file (over {MAX_FLEET_FILE_BYTES:,} bytes)")
     try:
-        raw = tomllib.loads(text)
+        raw = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise FleetFileError(f"{path}: cannot read the fleet file ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise FleetFileError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise FleetFileError(f"{path}: not a fleet file (tables or arrays nested too deeply)") from None
     top = _Table(path, "fleet file", raw)
     fleet_t = _Table(path, "fleet", top.get("fleet", kind="table"))
     name = fleet_t.get("name", kind="str")

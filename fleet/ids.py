@@ -1,8 +1,25 @@
-"""Agent id lists as operators type them: ``6-57``, ``13,45,51`` or ``6,7,9-12``."""
+"""Agent ids: as keys and payloads carry them, and id lists as operators type them (``6-57``,
+``13,45,51`` or ``6,7,9-12``)."""
 
 from __future__ import annotations
 
 import argparse
+import re
+
+#: The largest agent id a key, a payload or an id list may name.
+MAX_AGENT_ID = 10_000_000
+_ID = re.compile(r"[1-9][0-9]{0,7}", re.ASCII)
+
+
+def parse_agent_id(text: str) -> int | None:
+    """The agent id that ``text`` spells in plain ASCII digits (1..``MAX_AGENT_ID``), else None.
+
+    ``str.isdigit`` accepts "²" and 5,000-digit strings, on which ``int`` raises; this never
+    raises."""
+    if not isinstance(text, str) or not _ID.fullmatch(text):
+        return None
+    value = int(text)
+    return value if value <= MAX_AGENT_ID else None
 
 
 def parse_ids(text: str) -> list[int]:
@@ -12,12 +29,16 @@ def parse_ids(text: str) -> list[int]:
         part = part.strip()
         if not part:
             continue
-        lo, sep, hi = part.partition("-")
-        if not lo.isdigit() or (sep and not hi.isdigit()):
-            raise argparse.ArgumentTypeError(f"not an id list: {text!r} (use 6-57 or 6,7,9-12)")
-        a, b = int(lo), int(hi) if sep else int(lo)
-        if a < 1 or b < a:
-            raise argparse.ArgumentTypeError(f"bad id range {part!r} (agent ids start at 1)")
+        lo, sep, hi = (p.strip() for p in part.partition("-"))
+        a, b = parse_agent_id(lo), parse_agent_id(hi) if sep else parse_agent_id(lo)
+        if a is None or b is None:
+            raise argparse.ArgumentTypeError(
+                f"not an id list: {text!r} (use 6-57 or 6,7,9-12; ids 1 to {MAX_AGENT_ID:,})"
+            )
+        if b < a:
+            raise argparse.ArgumentTypeError(f"bad id range {part!r} (from the lower id to the higher)")
+        if len(ids) + b - a + 1 > MAX_AGENT_ID:
+            raise argparse.ArgumentTypeError(f"more than {MAX_AGENT_ID:,} ids")
         ids.extend(range(a, b + 1))
     if not ids:
         raise argparse.ArgumentTypeError("no agent ids")

@@ -11,6 +11,8 @@ alive/<kind>/<name>           liveliness tokens: gcs, sitl, bridge/<id>, recorde
 
 from __future__ import annotations
 
+from fleet.ids import parse_agent_id
+
 PREFIX = "covernet"
 
 #: Operator commands the gcs and the bridges obey.
@@ -79,6 +81,6 @@ def agent_id_of(key: str) -> int | None:
     parts = key.split("/")
     try:
         i = parts.index("agent")
-        return int(parts[i + 1])
+        return parse_agent_id(parts[i + 1])
     except (ValueError, IndexError):
         return None

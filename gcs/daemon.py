@@ -26,6 +26,7 @@ from covernet.targets import Targets
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import Fleet
+from fleet.ids import parse_agent_id
 from gcs import report
 from gcs.mission import mission_for, plan_for
 from gcs.recorder import FlightRecorder
@@ -233,6 +234,14 @@ class GroundStation:
 
     # ------------------------------------------------------------------------- loop thread
 
+    def _fleet_agent(self, sample) -> int:
+        """The agent id of a sample's key, one of this fleet's (else :class:`CodecError`): the
+        tables of states and reports hold the fleet's agents, whoever publishes."""
+        agent = keys.agent_id_of(str(sample.key_expr))
+        if agent is None or not 1 <= agent <= self.fleet.network.n_agents:
+            raise CodecError(f"key {str(sample.key_expr)[:80]!r} names no agent of this fleet")
+        return agent
+
     def _drain(self) -> None:
         try:
             while os.read(self._wake_r, 4096):
@@ -241,37 +250,51 @@ class GroundStation:
             pass
         while (sample := self._state_sub.try_recv()) is not None:
             try:
-                agent = keys.agent_id_of(str(sample.key_expr))
+                agent = self._fleet_agent(sample)
                 state = AgentState.decode(sample.payload.to_bytes(), expected_id=agent)
                 self.states[state.agent_id] = state
                 if self.recorder is not None:
                     self.recorder.agent_state(self._t_ns(state.sim_time_s), state)
             except CodecError as exc:
                 self._rejected("state", exc)
+            except Exception as exc:
+                log.exception("unexpected error on a state message")
+                self._rejected("state", exc)
         while (sample := self._cov_sub.try_recv()) is not None:
             try:
-                cov = Coverage.decode(sample.payload.to_bytes())
+                cov = Coverage.decode(sample.payload.to_bytes(), expected_id=self._fleet_agent(sample))
                 self.coverage[cov.agent_id] = cov
                 if self.recorder is not None:
                     self.recorder.coverage(self._t_ns(cov.sim_time_s), cov)
             except CodecError as exc:
                 self._rejected("coverage", exc)
+            except Exception as exc:
+                log.exception("unexpected error on a coverage message")
+                self._rejected("coverage", exc)
         while self.inbox:
             kind, item = self.inbox.popleft()
             try:
                 if kind == "alive":
-                    agent = str(item.key_expr).rsplit("/", 1)[-1]
-                    if agent.isdigit():
+                    agent = parse_agent_id(str(item.key_expr).rsplit("/", 1)[-1])
+                    if agent is not None and agent <= self.fleet.network.n_agents:
                         if item.kind == zenoh.SampleKind.PUT:
-                            self.alive_bridges.add(int(agent))
+                            self.alive_bridges.add(agent)
                         else:
-                            self.alive_bridges.discard(int(agent))
+                            self.alive_bridges.discard(agent)
                             self.event("bridge", f"bridge {agent} vanished")
                 elif kind == "command":
                     verb, payload, done, result = item
-                    result.update(self.command(verb, payload))
-                    done.set()
+                    try:
+                        result.update(self.command(verb, payload))
+                    except Exception as exc:  # refused with its reason; the fleet flies on
+                        log.exception("command %r failed", verb)
+                        result.update({"ok": False, "error": f"{verb} failed: {type(exc).__name__}: {exc}"})
+                    finally:
+                        done.set()
             except CodecError as exc:
+                self._rejected(kind, exc)
+            except Exception as exc:  # a payload nothing foresaw: counted, never the end of the gcs
+                log.exception("unexpected error on a %s message", kind)
                 self._rejected(kind, exc)
         for agent, text in self.vehicles.events:
             self.event("vehicle", f"{agent}: {text}")
@@ -332,9 +355,9 @@ class GroundStation:
     def _update_from(self, payload: bytes) -> dict:
         """``gcs cmd update``: a fleet file's text; same fleet, same vehicles, new mission."""
         from fleet.errors import FleetError
-        from fleet.fleetfile import load
+        from fleet.fleetfile import MAX_FLEET_FILE_BYTES, load
 
-        if len(payload) > 1_000_000:
+        if len(payload) > MAX_FLEET_FILE_BYTES:
             return {"ok": False, "error": "the fleet file is too large"}
         folder = self.fleet.path.parent
         tmp = folder / f".update-{os.getpid()}-{time.time_ns()}.toml"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import signal
 import subprocess
@@ -19,6 +20,7 @@ import zenoh
 
 from covernet.targets import write_csv
 from fleet import keys, zsession
+from fleet.codecs import TIME_SCALE_RANGE
 from fleet.fleetfile import Fleet, load
 from fleet.zsession import ZenohUnavailableError, open_client, router_config
 from gcs import report
@@ -123,6 +125,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _land_and_close(gs, session, 0 if gs.stage_failed is None else 1)
     except KeyboardInterrupt:
         return _land_and_close(gs, session, 130)
+    except Exception as exc:  # a bug: say so, and leave the fleet to the mission's policy
+        log.exception("gcs run: unexpected error")
+        policy = fleet.mission.on_gcs_loss
+        print(
+            f"gcs run: error: {type(exc).__name__}: {exc}; the gcs leaves, and the bridges apply the "
+            f"mission's on_gcs_loss = {policy!r}",
+            file=sys.stderr,
+        )
+        for close in (gs.close, session.close):  # the liveliness token goes with the session
+            try:
+                close()
+            except Exception:
+                log.exception("gcs run: while closing")
+        return 1
     finally:
         _close_recorder(rec)
 
@@ -641,6 +657,17 @@ def _until(text: str) -> str:
     return str(value)
 
 
+def _speedup(text: str) -> float:
+    low, high = TIME_SCALE_RANGE
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"--speedup takes a factor in [{low:g}, {high:g}] (got {text!r})")
+    return value
+
+
 def _add_record(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--record",
@@ -722,7 +749,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--max-coverage-s", type=float, default=60.0, help="give up converging after this much coverage time"
     )
     u.add_argument(
-        "--speedup", type=float, default=1.0, help="simulation speed factor (default 1: real time)"
+        "--speedup", type=_speedup, default=1.0, help="simulation speed factor (default 1: real time)"
     )
     u.add_argument(
         "--json", type=Path, default=None, help="write the summary (the shape of gcs simulate's file)"

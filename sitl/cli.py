@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from covernet.errors import CovernetError
+from fleet.codecs import TIME_SCALE_RANGE
 from fleet.errors import FleetError
 from fleet.fleetfile import load
 from fleet.zsession import ZenohUnavailableError, add_config_argument
@@ -73,8 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     log = logging.getLogger("sitl")
     # the stepping thread must not hold the GIL for 5 ms while a Zenoh query waits for it
     sys.setswitchinterval(0.0005)
-    if not (0.01 <= args.speedup <= 100):
-        print("sitl: error: --speedup must lie in [0.01, 100]", file=sys.stderr)
+    low, high = TIME_SCALE_RANGE
+    if not (low <= args.speedup <= high):
+        print(f"sitl: error: --speedup must lie in [{low:g}, {high:g}]", file=sys.stderr)
         return 2
     if not (10 <= args.rate_hz <= 1000):
         print("sitl: error: --rate-hz must lie in [10, 1000]", file=sys.stderr)

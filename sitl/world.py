@@ -20,7 +20,7 @@ from covernet.separation import BAND_M, SeparationParams, report_radius_m, repor
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 from fleet import keys
-from fleet.codecs import CodecError, Nearby, ZoneQuery, ZoneTargets
+from fleet.codecs import MAX_QUERY_BYTES, CodecError, Nearby, ZoneQuery, ZoneTargets
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,10 @@ class SensorService:
         started = time.perf_counter()
         stats = self.stats
         try:
-            payload = query.payload.to_bytes() if query.payload is not None else b""
+            raw = query.payload
+            if raw is not None and len(raw) > MAX_QUERY_BYTES:  # refused before a copy or a parse
+                raise CodecError(f"zone query of {len(raw)} bytes (at most {MAX_QUERY_BYTES})")
+            payload = raw.to_bytes() if raw is not None else b""
             answer = self.world.sense(ZoneQuery.decode(payload))
             query.reply(self.key, answer.encode())
             with self._lock:

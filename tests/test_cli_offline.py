@@ -136,3 +136,27 @@ def test_other_entry_points_answer_help(program: str) -> None:
         [sys.executable, "-m", f"{program}.cli", "--help"], capture_output=True, text=True, cwd=REPO
     )
     assert proc.returncode == 0 and "usage" in proc.stdout
+
+
+def test_every_hostile_file_gets_a_one_line_error_and_exit_2(tmp_path: Path) -> None:
+    """What an attacker or a slip of the hand hands the programs: a TOML 100,000 levels deep, a
+    boundary at 1e300, a key file that is /dev/zero, a target at 1e300, a negative seed."""
+    text = (REPO / "deploy" / "fleet.toml").read_text()
+    files = {
+        "deep": text + "\n[x]\ny = " + "[" * 100_000 + "]" * 100_000 + "\n",
+        "far": text.replace("[50.0, 50.0]", "[1e300, 50.0]"),
+        "zero-key": text.replace("[vehicles]\n", '[vehicles]\nsigning_key_file = "/dev/zero"\n'),
+        "seed": text.replace("seed = 1", "seed = -1"),
+    }
+    assert all(body != text for body in files.values())
+    csv = tmp_path / "far.csv"
+    csv.write_text("x,y,z,intensity\n1e300,0,0,1\n1,2,0,1\n")
+    runs = {name: ["--fleet", str(tmp_path / f"{name}.toml")] for name in files}
+    runs["far-target"] = ["--targets", str(csv)]
+    for name, body in files.items():
+        (tmp_path / f"{name}.toml").write_text(body)
+    for name, args in runs.items():
+        out = gcs("plan", *args, "--json", str(tmp_path / "plan.json"), timeout=60)
+        lines = out.stderr.strip().splitlines()
+        assert out.returncode == 2, (name, out.stderr[-2000:])
+        assert len(lines) == 1 and lines[0].startswith("gcs plan: error: "), (name, lines[-5:])

@@ -9,10 +9,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from covernet.separation import SeparationParams
+from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.fleetfile import load
+from fleet.ids import MAX_AGENT_ID, parse_agent_id
 from gcs.mission import mission_for
 
 HOSTILE = [
@@ -97,3 +101,124 @@ def test_the_gcs_loss_policy_travels_with_the_mission_and_a_bad_one_is_refused()
     doc["on_gcs_loss"] = "land"
     with pytest.raises(CodecError, match="on_gcs_loss"):
         Mission.decode(json.dumps(doc).encode())
+
+
+# --- fuzzing every decoder: only its CodecError, whatever the bytes ------------------------------
+
+_JSON = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**70), max_value=2**70)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=8), inner, max_size=6),
+    max_leaves=40,
+)
+_HOSTILE_KEYS = st.sampled_from(["²", "³", "١٢", "0", "-1", "+7", " 7", "7_0", "9" * 5000, "1e3", "", "7"])
+
+
+def _valid_documents() -> list[tuple[object, dict]]:
+    """(decoder, a valid document) of every JSON payload."""
+    mission = mission_for(load(), 3, "coverage")
+    state = AgentState(7, 2, 12.5, 1.7e9, (1.0, -2.0, 10.0), (0.1, 0.0, -0.2), "active", 3)
+    cov = Coverage(7, 12.5, {1: 0.25, 2: 0.75}, 12, "ok", (1.0, 2.0, 10.0), "active", 1.5, 400)
+    near = Nearby(7, 3.0, np.array([[1.0, 2.0, 10.0]]), np.array([[0.5, 0.0, 0.0]]), np.array([12]))
+    query = ZoneQuery(np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]), 1.0)
+    return [
+        (decode, json.loads(obj.encode()))
+        for decode, obj in [
+            (Mission.decode, mission),
+            (AgentState.decode, state),
+            (Coverage.decode, cov),
+            (Nearby.decode, near),
+            (ZoneQuery.decode, query),
+        ]
+    ]
+
+
+_VALID = _valid_documents()
+
+
+def _only_codec_errors(decode, payload: bytes) -> None:
+    try:
+        decode(payload)
+    except CodecError:
+        pass
+
+
+def _mutate(doc: object, path: list[int], value: object, key: str) -> object:
+    """``doc`` with one node, chosen by ``path``, replaced by ``value`` (or a dict's key renamed)."""
+    if not path or not isinstance(doc, (dict, list)) or not doc:
+        return value
+    if isinstance(doc, dict):
+        keys = sorted(doc)
+        k = keys[path[0] % len(keys)]
+        out = dict(doc)
+        if len(path) == 1 and path[0] % 3 == 0:
+            out[key] = out.pop(k)  # the key itself is hostile ("²", 5,000 digits)
+        else:
+            out[k] = _mutate(doc[k], path[1:], value, key)
+        return out
+    i = path[0] % len(doc)
+    return [*doc[:i], _mutate(doc[i], path[1:], value, key), *doc[i + 1 :]]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    which=st.integers(0, len(_VALID) - 1),
+    path=st.lists(st.integers(0, 50), min_size=1, max_size=5),
+    value=_JSON,
+    key=_HOSTILE_KEYS,
+)
+def test_every_decoder_raises_only_its_codec_error_on_mutated_documents(
+    which: int, path: list[int], value: object, key: str
+) -> None:
+    decode, doc = _VALID[which]
+    payload = json.dumps(_mutate(doc, path, value, key)).encode()
+    _only_codec_errors(decode, payload)
+    if decode in (AgentState.decode, Coverage.decode, Nearby.decode):
+        _only_codec_errors(lambda p: decode(p, expected_id=7), payload)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    decode=st.sampled_from(DECODERS),
+    payload=st.binary(max_size=300) | _JSON.map(lambda v: json.dumps(v).encode()),
+)
+def test_every_decoder_raises_only_its_codec_error_on_any_bytes(decode, payload: bytes) -> None:
+    _only_codec_errors(decode, payload)
+
+
+@given(text=st.text(alphabet=st.characters(blacklist_characters="/"), max_size=30) | _HOSTILE_KEYS)
+def test_agent_ids_in_keys_are_plain_digits_or_nothing(text: str) -> None:
+    got = parse_agent_id(text)
+    assert got is None or (1 <= got <= MAX_AGENT_ID and str(got) == text)
+    assert keys.agent_id_of(f"covernet/f/agent/{text}/state") == got
+    assert parse_agent_id("²") is None and parse_agent_id("9" * 5000) is None and parse_agent_id("41") == 41
+
+
+def test_a_mission_s_rate_is_bounded_on_the_wire() -> None:
+    doc = json.loads(mission_for(load(), 3, "coverage").encode())
+    for rate in (1e-300, 0.5, 101.0, 1e300):
+        doc["setpoint_rate_hz"] = rate
+        with pytest.raises(CodecError, match="setpoint_rate_hz"):
+            Mission.decode(json.dumps(doc).encode())
+    doc["setpoint_rate_hz"] = 20.0
+    doc["agents"]["²"] = doc["agents"].pop("7")
+    with pytest.raises(CodecError, match="agents"):
+        Mission.decode(json.dumps(doc).encode())
+
+
+def test_a_zone_of_mixed_dimensions_and_a_large_query_are_codec_errors() -> None:
+    with pytest.raises(CodecError, match="mixed dimension"):
+        ZoneQuery.decode(json.dumps({"zone": [[0, 0], [1, 0, 0], [0, 1]]}).encode())
+    big = json.dumps({"zone": [[0, 0], [1, 0], [0, 1]], "pad": "x" * 10_000}).encode()
+    with pytest.raises(CodecError, match="at most"):
+        ZoneQuery.decode(big)
+
+
+def test_a_report_is_only_believed_on_its_own_agent_s_key() -> None:
+    cov = Coverage(7, 12.5, {1: 0.25, 2: 0.75}, 12, "ok", (1.0, 2.0, 10.0), "active", 1.5, 400)
+    assert Coverage.decode(cov.encode(), expected_id=7) == cov
+    with pytest.raises(CodecError, match="agent 8's key"):
+        Coverage.decode(cov.encode(), expected_id=8)

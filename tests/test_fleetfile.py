@@ -3,13 +3,18 @@ kind of bad file."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from fleet.errors import FleetFileError
+from covernet.errors import CovernetError
+from fleet.errors import FleetError, FleetFileError
 from fleet.fleetfile import DEFAULT_FLEET_PATH, load
+from gcs.mission import mission_for, plan_for
 
 MINIMAL = """
 [fleet]
@@ -191,3 +196,52 @@ layers = 1
     assert fleet.network.in_neighbours.shape == (12, 4)  # 12 boundary triangles, tetrahedral zones
     pos = fleet.targets().positions
     assert (np.abs(pos[:, :2]) < 10).all() and (pos[:, 2] > 0).all() and (pos[:, 2] < 20).all()
+
+
+# --- hostile files: a one-line error naming the field, never a traceback ----------------------------
+
+_NUMBER = re.compile(r"(?<![\w.])-?\d+(\.\d+)?(e-?\d+)?(?![\w.])")
+_DEFAULT_TEXT = DEFAULT_FLEET_PATH.read_text()
+_NUMBERS = list(_NUMBER.finditer(_DEFAULT_TEXT))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    which=st.integers(0, len(_NUMBERS) - 1),
+    value=st.sampled_from(["1e300", "-1e300", "0", "-1", "1e-300", "0.5", "100000", "2e9", "-0.0"])
+    | st.floats(allow_nan=False, allow_infinity=False).map(repr)
+    | st.integers(-(2**70), 2**70).map(str),
+)
+def test_any_number_of_the_default_mission_made_hostile_is_a_clean_error(
+    tmp_path: Path, which: int, value: str
+) -> None:
+    """Every number of deploy/fleet.toml in turn replaced by an extreme one: the file loads and
+    plans, or it is refused with a FleetError or CovernetError (one line), nothing else."""
+    m = _NUMBERS[which]
+    path = write(tmp_path, _DEFAULT_TEXT[: m.start()] + value + _DEFAULT_TEXT[m.end() :])
+    try:
+        fleet = load(path)
+        plan_for(fleet, fleet.targets())
+        mission_for(fleet, 1, "coverage").encode()
+    except (FleetError, CovernetError) as exc:
+        assert "\n" not in str(exc)
+
+
+def test_a_file_too_deep_or_too_large_is_refused_in_one_line(tmp_path: Path) -> None:
+    deep = write(tmp_path, _DEFAULT_TEXT + "\n[x]\ny = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(FleetFileError, match="nested too deeply"):
+        load(deep)
+    big = write(tmp_path, _DEFAULT_TEXT + "\n# " + "x" * 1_100_000 + "\n", "big.toml")
+    with pytest.raises(FleetFileError, match="over 1,000,000 bytes"):
+        load(big)
+    far = write(tmp_path, _DEFAULT_TEXT.replace("[50.0, 50.0]", "[1e300, 50.0]"), "far.toml")
+    with pytest.raises(FleetFileError, match=r"mission\.boundary: coordinates must lie within"):
+        load(far)
+    seed = write(tmp_path, _DEFAULT_TEXT.replace("seed = 1", "seed = -1"), "seed.toml")
+    with pytest.raises(FleetFileError, match=r"world\.seed"):
+        load(seed)
+    rate = write(
+        tmp_path, _DEFAULT_TEXT.replace("setpoint_rate_hz = 20.0", "setpoint_rate_hz = 1e-300"), "r.toml"
+    )
+    with pytest.raises(FleetFileError, match=r"mission\.setpoint_rate_hz: must lie in 1\.\.100 Hz"):
+        load(rate)
