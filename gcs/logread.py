@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -72,14 +73,22 @@ def _chunk_records(chunk: Chunk, as_messages: bool) -> list:
     :class:`mcap.records.Message` (``as_messages``) or ``(channel_id, log_time, data)`` tuples
     (the fast path: a struct over the decompressed chunk, no stream object per field)."""
     if chunk.compression == "zstd":
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        try:
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        except zstandard.ZstdError as exc:
+            raise CorruptChunkError(f"the chunk does not decompress ({exc})") from None
     elif chunk.compression == "":
         data = chunk.data
     else:  # lz4 and anything else: mcap's own way
-        return [
-            (r.channel_id, r.log_time, r.data) if isinstance(r, Message) and not as_messages else r
-            for r in breakup_chunk(chunk)
-        ]
+        try:
+            return [
+                (r.channel_id, r.log_time, r.data) if isinstance(r, Message) and not as_messages else r
+                for r in breakup_chunk(chunk, validate_crc=True)
+            ]
+        except Exception as exc:
+            raise CorruptChunkError(f"the chunk does not decode ({type(exc).__name__})") from None
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CorruptChunkError("CRC mismatch in a chunk")
     out: list[Any] = []
     append = out.append
     off, end = 0, len(data)
@@ -89,7 +98,7 @@ def _chunk_records(chunk: Chunk, as_messages: bool) -> list:
         body = off + 9
         nxt = body + length
         if nxt > end:
-            raise ValueError("a record runs past the end of its chunk")
+            raise CorruptChunkError("a record runs past the end of its chunk")
         if op == Opcode.MESSAGE:
             cid, seq, log_time, pub_time = msg(data, body)
             if as_messages:
@@ -122,6 +131,59 @@ _RECORD_NAMES = {
 }
 
 
+def _reason(exc: Exception) -> str:
+    return type(exc).__name__ + (f": {exc}" if str(exc) else "")
+
+
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, uncompressed size, crc, name length
+_COMPRESSIONS = (b"", b"zstd", b"lz4")
+_SEARCH_BLOCK = 1 << 20
+
+
+def _next_chunk(f: Any, start: int, size: int) -> int | None:
+    """The offset of the first whole, valid chunk record at or after ``start`` (its layout, its
+    compression and its CRC check out), or None."""
+    pos = start
+    while pos < size:
+        f.seek(pos)
+        block = f.read(_SEARCH_BLOCK + _CHUNK_HEAD.size)
+        if not block:
+            return None
+        at = block.find(bytes([Opcode.CHUNK]))
+        while 0 <= at < _SEARCH_BLOCK:
+            if _valid_chunk_at(f, pos + at, size):
+                return pos + at
+            at = block.find(bytes([Opcode.CHUNK]), at + 1)
+        pos += _SEARCH_BLOCK
+    return None
+
+
+def _valid_chunk_at(f: Any, off: int, size: int) -> bool:
+    f.seek(off)
+    head = f.read(_CHUNK_HEAD.size)
+    if len(head) < _CHUNK_HEAD.size:
+        return False
+    _, length, t0, t1, raw_size, crc, name_len = _CHUNK_HEAD.unpack(head)
+    if off + 9 + length > size or name_len > 8 or length < 40 + name_len or t1 < t0:
+        return False
+    name = f.read(name_len)
+    if name not in _COMPRESSIONS or raw_size > 1 << 32:
+        return False
+    (records_len,) = struct.unpack("<Q", f.read(8))
+    if records_len != length - 40 - name_len:
+        return False
+    data = f.read(records_len)
+    chunk = Chunk(
+        compression=name.decode(), data=data, message_start_time=t0, message_end_time=t1,
+        uncompressed_size=raw_size, uncompressed_crc=crc,
+    )  # fmt: skip
+    try:
+        _chunk_records(chunk, as_messages=False)
+    except Exception:
+        return False
+    return True
+
+
 def _record_at(f: Any, offset: int) -> str:
     """What kind of record starts at ``offset`` (for the warning)."""
     try:
@@ -134,6 +196,33 @@ def _record_at(f: Any, offset: int) -> str:
 
 class LogError(ValueError):
     """A file that is not a readable flight log (missing, not MCAP); the message is one line."""
+
+
+class CorruptChunkError(ValueError):
+    """A chunk whose bytes were damaged (its CRC, its compression or its records)."""
+
+
+@dataclass(frozen=True)
+class Corruption:
+    """Damage in the middle of a log: what could not be read there, and where reading went on.
+
+    Attributes:
+        at_byte: offset of the damaged record.
+        resumed_at: offset of the next valid chunk, where the scan went on (None: none after).
+        reason: what was wrong, e.g. ``CRC mismatch in a chunk``.
+    """
+
+    at_byte: int
+    resumed_at: int | None
+    reason: str
+
+    def describe(self) -> str:
+        if self.resumed_at is None:
+            return f"corrupt at byte {self.at_byte} ({self.reason})"
+        return (
+            f"corrupt at byte {self.at_byte} ({self.reason}): {self.resumed_at - self.at_byte} bytes "
+            f"skipped, reading went on at the next valid chunk (byte {self.resumed_at})"
+        )
 
 
 @dataclass(frozen=True)
@@ -206,6 +295,7 @@ class LogScan:
     statistics: Statistics | None = None
     complete: bool = False
     truncation: Truncation | None = None
+    corruptions: list[Corruption] = field(default_factory=list)
     messages: int = 0
     size_bytes: int = 0
     first_log_time_ns: int | None = None
@@ -213,6 +303,20 @@ class LogScan:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
+
+    def warning(self) -> str | None:
+        """The line the review commands print about a damaged or cut file (None: a whole one);
+        final after the pass."""
+        parts = []
+        if self.corruptions:
+            shown = "; ".join(c.describe() for c in self.corruptions[:3])
+            more = len(self.corruptions) - 3
+            parts.append(
+                f"warning: {self.path}: the file is corrupt: {shown}" + (f"; {more} more" if more > 0 else "")
+            )
+        if self.truncation is not None:
+            parts.append(self.truncation.warning(self.path))
+        return " / ".join(parts) if parts else None
 
     def check(self) -> None:
         """Raise :class:`LogError` unless the file exists and starts like an MCAP file."""
@@ -271,19 +375,34 @@ class LogScan:
             while True:
                 try:
                     record = next(records)
-                    inner = _chunk_records(record, as_messages) if isinstance(record, Chunk) else (record,)
                 except StopIteration:
                     break
-                except Exception as exc:  # a cut or damaged file: keep what was complete
+                except Exception as exc:  # a cut file, or a damaged record header
+                    resume = _next_chunk(f, good + 1, self.size_bytes)
+                    if resume is not None:
+                        self.corruptions.append(Corruption(good, resume, _reason(exc)))
+                        f.seek(resume)
+                        reader = _StreamReader(
+                            f, skip_magic=True, emit_chunks=True, record_size_limit=max(1024, self.size_bytes)
+                        )
+                        records = reader.records
+                        good = resume
+                        continue
                     self.truncation = Truncation(
                         complete_bytes=good,
                         dropped_bytes=max(0, self.size_bytes - good),
                         last_log_time_ns=self.last_log_time_ns,
                         data_complete=data_end or self.complete,
-                        reason=type(exc).__name__ + (f": {exc}" if str(exc) else ""),
+                        reason=_reason(exc),
                         cut_record=_record_at(f, good),
                     )
                     break
+                try:
+                    inner = _chunk_records(record, as_messages) if isinstance(record, Chunk) else (record,)
+                except CorruptChunkError as exc:  # the chunk is skipped; the next record is whole
+                    self.corruptions.append(Corruption(good, f.tell(), str(exc)))
+                    good = f.tell()
+                    continue
                 for r in inner:
                     if type(r) is tuple:
                         if self._count(r[0], r[1]):
@@ -374,6 +493,7 @@ def repair(src: Path, dst: Path, progress: bool = False) -> dict[str, Any]:
             if not started:
                 _start(writer, scan)
             t = scan.truncation
+            corrupt = scan.corruptions
             writer.add_metadata(
                 "covernet.repair",
                 {
@@ -385,6 +505,7 @@ def repair(src: Path, dst: Path, progress: bool = False) -> dict[str, Any]:
                         scan.last_log_time_ns if scan.last_log_time_ns is not None else ""
                     ),
                     "reason": t.reason if t else "",
+                    "corrupt_at_bytes": ",".join(str(c.at_byte) for c in corrupt),
                 },
             )
             writer.finish()
@@ -395,7 +516,7 @@ def repair(src: Path, dst: Path, progress: bool = False) -> dict[str, Any]:
     return {
         "messages": scan.messages,
         "complete": scan.complete,
-        "warning": scan.truncation and scan.truncation.warning(src),
+        "warning": scan.warning(),
     }
 
 

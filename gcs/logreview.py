@@ -151,8 +151,7 @@ class FlightLog:
 
     @property
     def warning(self) -> str | None:
-        t = self.scan.truncation
-        return None if t is None else t.warning(self.path)
+        return self.scan.warning()
 
     @property
     def n_agents(self) -> int:
@@ -478,6 +477,10 @@ def summary_document(log: FlightLog) -> dict[str, Any]:
         "file": str(log.path),
         "complete": scan.complete,
         "warning": log.warning,
+        "corruptions": [
+            {"at_byte": c.at_byte, "resumed_at_byte": c.resumed_at, "reason": c.reason}
+            for c in log.scan.corruptions
+        ],
         "fleet": log.meta.get("fleet"),
         "fleet_file": log.meta.get("fleet_file"),
         "source": log.meta.get("source"),

@@ -270,3 +270,46 @@ def test_link_statistics_from_mavlink(tmp_path: Path) -> None:
     assert four["mavlink_loss_fraction"] is None and four["mavlink_seq_duplicates"] == 69
     assert four["mavlink_longest_silence_s"] == pytest.approx(3.1)
     assert "mavlink_rx" not in by_id[5]
+
+
+def _chunk_offsets(data: bytes) -> list[int]:
+    """Offsets of the chunk records of a whole MCAP file, from its own summary."""
+    import io
+
+    reader = make_reader(io.BytesIO(data))
+    return sorted(ci.chunk_start_offset for ci in reader.get_summary().chunk_indexes)
+
+
+@pytest.mark.parametrize("where", ["payload", "header"])
+def test_a_chunk_damaged_in_the_middle_is_reported_and_reading_goes_on(
+    dry: tuple[Path, dict], tmp_path: Path, where: str
+) -> None:
+    """A flipped byte inside a chunk's compressed records (its CRC no longer matches), or in a
+    chunk's length field (the reader loses its place): the summary says the file is corrupt and
+    where, drops that chunk only, and reads every later one."""
+    log, _ = dry
+    data = bytearray(log.read_bytes())
+    offsets = _chunk_offsets(bytes(data))
+    assert len(offsets) >= 6
+    k = len(offsets) // 2
+    victim, after = offsets[k], offsets[k + 1]
+    total = sum(1 for _ in logread.LogScan(log))
+    if where == "payload":
+        data[victim + 60] ^= 0xFF  # inside the compressed records
+    else:
+        data[victim + 1 : victim + 9] = (2**40).to_bytes(8, "little")  # a length past the end
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    out = gcs("log", "summary", str(bad), "--json")
+    assert out.returncode == 0, out.stderr
+    assert f"corrupt at byte {victim}" in out.stderr and "went on at the next valid chunk" in out.stderr
+    doc = json.loads(out.stdout)
+    assert [c["at_byte"] for c in doc["corruptions"]] == [victim]
+    resumed = doc["corruptions"][0]["resumed_at_byte"]
+    # past the damaged chunk: at once (its length was whole), or at the next chunk found
+    assert victim < resumed <= after if where == "payload" else resumed == after
+    got = doc["log"]["messages"]
+    assert 0.6 * total < got < total  # one chunk's messages lost, not every later one
+    assert doc["log"]["end_s"] == pytest.approx(
+        logreview.summary_document(logreview.load(log))["log"]["end_s"]
+    )
