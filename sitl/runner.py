@@ -13,7 +13,7 @@ from pathlib import Path
 
 from fleet import keys
 from fleet.fleetfile import Fleet
-from fleet.zsession import open_client
+from fleet.zsession import ZenohUnavailableError, open_client
 from sitl.server import VehicleServer
 from sitl.simulator import FleetSim
 from sitl.world import ProximityService, SensorService, SeparationWatch, World
@@ -60,12 +60,38 @@ class Sitl:
         self.proximity: ProximityService | None = None
         self.watch = SeparationWatch([v.agent_id for v in fleet.vehicles])
         self.token = None
+        self._world_lock = threading.Lock()  # the world attaches from its own thread
+        self._world_thread: threading.Thread | None = None
+        self._closed = False
         self.overruns = 0
         self.steps = 0
         self.started_wall: float | None = None
 
-    def start_world(self) -> None:
-        """Connect to the fleet's router and serve the ``world/targets`` queryable."""
+    def start_world(self, wait: bool = False) -> None:
+        """Connect to the fleet's router and serve the ``world/targets`` queryable and the
+        proximity readings: at once with ``wait`` (raising :class:`ZenohUnavailableError`), else
+        from a thread that keeps trying while the vehicles are served (as ArduPilot's SITL flies
+        without a companion computer, the vehicles need no router)."""
+        if wait:
+            self._attach_world()
+            return
+        self._world_thread = threading.Thread(
+            target=self._attach_world_until_stopped, name="world", daemon=True
+        )
+        self._world_thread.start()
+
+    def _attach_world_until_stopped(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                self._attach_world()
+                return
+            except ZenohUnavailableError as exc:
+                log.warning("world sensor not attached: %s; the vehicles are served meanwhile", exc)
+            except Exception:
+                log.exception("world sensor not attached; the vehicles are served without it")
+                return
+
+    def _attach_world(self) -> None:
         f = self.fleet
         targets = f.targets(self.options.targets_override)
         world = World(
@@ -75,18 +101,23 @@ class Sitl:
             f.mission.regeneration_resolution,
             f.mission.epsilon,
         )
-        self.session = open_client(
+        session = open_client(
             f.zenoh.router,
             self.options.zenoh_config or f.zenoh.config,
             self.options.zenoh_timeout_s,
             self.stop_event.is_set,
         )
-        self.sensor = SensorService(self.session, f.name, world)
-        sep = f.mission.separation
-        if sep is not None:
-            ids = [v.agent_id for v in f.vehicles]
-            self.proximity = ProximityService(self.session, f.name, ids, sep)
-        self.token = self.session.liveliness().declare_token(keys.alive(f.name, "sitl"))
+        with self._world_lock:
+            if self._closed:
+                session.close()
+                return
+            self.session = session
+            self.sensor = SensorService(session, f.name, world)
+            sep = f.mission.separation
+            if sep is not None:
+                ids = [v.agent_id for v in f.vehicles]
+                self.proximity = ProximityService(session, f.name, ids, sep)
+            self.token = session.liveliness().declare_token(keys.alive(f.name, "sitl"))
         log.info("world sensor: %d targets (%s) behind %s", len(targets), targets.name, self.sensor.key)
 
     def run(self, duration_s: float | None = None) -> None:
@@ -186,6 +217,9 @@ class Sitl:
         }
 
     def close(self) -> None:
+        self.stop_event.set()
+        with self._world_lock:
+            self._closed = True
         if self.sensor is not None:
             self.sensor.close()
         if self.proximity is not None:

@@ -170,3 +170,34 @@ def test_a_key_file_that_is_not_one_is_refused_at_once_and_an_open_one_warned_of
     with caplog.at_level("WARNING", logger="fleet.fleetfile"):
         assert load(path).signing_key == key
     assert any("others than its owner can read" in r.getMessage() for r in caplog.records)
+
+
+def test_unsigned_senders_never_take_a_signed_vehicle_s_client_places(tmp_path: Path) -> None:
+    """Eight unsigned sockets sending heartbeats used to hold every client place of a vehicle:
+    on a signed vehicle only a packet that carries the key takes a place, so a signed ground
+    station that comes later is answered at once."""
+    from sitl.server import MAX_CLIENTS
+
+    key = secrets.token_bytes(32)
+    fleet_path = _signed_fleet(tmp_path, key)
+    port = load(fleet_path).vehicle(1).port
+    sitl = Process(["-m", "sitl.cli", "--fleet", str(fleet_path), "--no-world"], tmp_path / "sitl.log")
+    squatters = [_client(port, None) for _ in range(MAX_CLIENTS + 2)]
+    good = _client(port, key)
+    try:
+        probe = _client(port, key)
+        probe.connect()
+        probe.close()
+        for _ in range(3):
+            for c in squatters:
+                c.heartbeat()
+            time.sleep(0.2)
+        hb = good.connect(timeout_s=3.0)
+        assert hb.get_srcSystem() == 1
+        assert good.set_mode(GUIDED).result == M.MAV_RESULT_ACCEPTED
+        assert all(c.wait("HEARTBEAT", timeout_s=0.2) is None for c in squatters)
+    finally:
+        for c in (*squatters, good):
+            c.close()
+        assert sitl.stop() == 0
+    assert "too many clients" not in sitl.log()

@@ -349,3 +349,49 @@ def test_sitl_cli_rejects_bad_input(tmp_path: Path) -> None:
         timeout=30,
     )
     assert out.returncode == 2 and "mission.boundary" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_sitl_flies_without_a_router_and_attaches_the_world_when_one_comes(tmp_path: Path) -> None:
+    """ArduPilot's SITL flies standalone: a stock client gets heartbeats at once, with no Zenoh
+    router; the world sensor attaches once the router is up."""
+    import json
+
+    from support import free_tcp_port
+
+    from fleet import keys
+    from fleet.fleetfile import load
+    from fleet.zsession import open_client
+
+    base = free_udp_base(9)
+    fleet_path = write_fleet(tmp_path / "fleet.toml", base, layers=1, router_port=free_tcp_port())
+    fleet = load(fleet_path)
+    sitl = Process(
+        ["-m", "sitl.cli", "--fleet", str(fleet_path), "--zenoh-timeout-s", "1"], tmp_path / "sitl.log"
+    )
+    router = None
+    c = MavClient(base)
+    try:
+        assert c.connect(10.0).get_srcSystem() == 1  # no router anywhere
+        assert c.set_mode(GUIDED).result == M.MAV_RESULT_ACCEPTED
+        router = Process(["-m", "gcs", "router", "--fleet", str(fleet_path)], tmp_path / "router.log")
+        session = open_client(fleet.zenoh.router, None, 20.0)
+        try:
+            zone = [[-10.0, -10.0], [10.0, -10.0], [0.0, 10.0]]
+            answered = False
+            deadline = time.monotonic() + 30.0
+            while not answered and time.monotonic() < deadline:
+                replies = session.get(
+                    keys.world_targets(fleet.name), payload=json.dumps({"zone": zone}).encode(), timeout=2.0
+                )
+                answered = any(r.ok is not None for r in replies)
+                time.sleep(0.3)
+            assert answered, sitl.log()[-2000:]
+        finally:
+            session.close()
+        assert c.now("HEARTBEAT").custom_mode == GUIDED  # served all along
+    finally:
+        c.close()
+        assert sitl.stop() == 0, sitl.log()[-2000:]
+        if router is not None:
+            router.stop()
+    assert "the vehicles are served meanwhile" in sitl.log()
