@@ -23,7 +23,7 @@ from fleet import keys, zsession
 from fleet.codecs import TIME_SCALE_RANGE
 from fleet.fleetfile import Fleet, load
 from fleet.zsession import ZenohUnavailableError, open_client, router_config
-from gcs import report
+from gcs import credentials, report
 from gcs.daemon import GroundStation
 from gcs.recorder import FlightRecorder
 
@@ -189,8 +189,11 @@ def _land_and_close(gs: GroundStation, session: zenoh.Session, code: int, timeou
 
 
 def _client(args: argparse.Namespace) -> tuple[Fleet, zenoh.Session]:
+    """The operator tools' session: ``--zenoh``, the fleet file's config, or the login a running
+    ``gcs up`` of this fleet left for its operator."""
     fleet = load(args.fleet)
-    return fleet, open_client(fleet.zenoh.router, args.zenoh or fleet.zenoh.config, args.zenoh_timeout_s)
+    config = args.zenoh or fleet.zenoh.config or credentials.operator_config(fleet)
+    return fleet, open_client(fleet.zenoh.router, config, args.zenoh_timeout_s)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -359,8 +362,24 @@ def cmd_up(args: argparse.Namespace) -> int:
     session = None
     gs = None
     rec = None
+    per = bridges_per_process(args.bridges_per_process, n)
+    ids = [v.agent_id for v in fleet.vehicles]
+    groups = {_bridge_name(g): tuple(g) for g in (ids[k : k + per] for k in range(0, n, per))}
+    creds = None if fleet.zenoh.config is not None else credentials.make(fleet, groups, work / "zenoh")
+    operator = None
     try:
-        children.start("router", "router", ["-m", "gcs", "router", *fleet_arg])
+        if creds is None:  # the fleet file's own deployment (TLS and its ACL)
+            children.start("router", "router", ["-m", "gcs", "router", *fleet_arg])
+        else:
+            children.start(
+                "router", "router", ["-m", "gcs", "router", *fleet_arg, "--config", str(creds.router_config)]
+            )
+            operator = credentials.publish_operator(creds, fleet.name)
+            print(f"gcs up: operator tools (gcs status, gcs cmd) log in with {operator}", file=sys.stderr)
+
+        def login(name: str) -> list[str]:
+            return [] if creds is None else ["--zenoh", str(creds.clients[name])]
+
         sitl_args = [
             "-m",
             "sitl.cli",
@@ -374,12 +393,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             csv = work / "targets.csv"
             write_csv(targets, csv)
             sitl_args += ["--targets", str(csv)]
-        children.start("sitl", "sitl", sitl_args)
-        per = bridges_per_process(args.bridges_per_process, n)
-        ids = [v.agent_id for v in fleet.vehicles]
-        for start in range(0, n, per):
-            group = ids[start : start + per]
-            name = f"bridge-{group[0]}" if len(group) == 1 else f"bridges-{group[0]}-{group[-1]}"
+        children.start("sitl", "sitl", [*sitl_args, *login("sitl")])
+        for name, group in groups.items():
             if len(group) == 1:
                 v = fleet.vehicle(group[0])
                 where = [
@@ -405,12 +420,14 @@ def cmd_up(args: argparse.Namespace) -> int:
                     fleet.name,
                     "--stats-json",
                     str(work / f"{name}.json"),
+                    *login(name),
                 ],
                 # the sitl stands for the vehicles' own flight controllers, which never wait for
                 # a companion computer's CPU: on a shared machine the bridges yield to it
                 nice=BRIDGE_NICE,
             )
-        session = open_client(fleet.zenoh.router, fleet.zenoh.config, 60.0, stop.is_set)
+        gcs_config = fleet.zenoh.config if creds is None else creds.clients["gcs"]
+        session = open_client(fleet.zenoh.router, gcs_config, 60.0, stop.is_set)
         rec = _recorder(args.record, fleet)
         gs = GroundStation(fleet, session, targets, args.speedup, recorder=rec)
         last_print = 0.0
@@ -475,6 +492,12 @@ def cmd_up(args: argparse.Namespace) -> int:
             session.close()
         children.stop()
         _close_recorder(rec)
+        credentials.withdraw_operator(fleet.name, operator)
+
+
+def _bridge_name(group: list[int]) -> str:
+    """A bridge process's name (its log, its stats file, its Zenoh login)."""
+    return f"bridge-{group[0]}" if len(group) == 1 else f"bridges-{group[0]}-{group[-1]}"
 
 
 def _own_resources() -> dict:

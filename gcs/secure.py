@@ -76,8 +76,14 @@ def identities(fleet: Fleet, groups: dict[str, tuple[int, ...]] | None = None) -
     return out
 
 
-def access_control(fleet: Fleet, who: list[Identity]) -> dict:
-    """The router's ``access_control`` table (Zenoh 1.x) for the fleet and its identities."""
+def access_control(fleet: Fleet, who: list[Identity], subject: str = "cert_common_names") -> dict:
+    """The router's ``access_control`` table (Zenoh 1.x) for the fleet and its identities.
+
+    Args:
+        subject: how the router knows an identity: ``cert_common_names`` (mutual TLS) or
+            ``usernames`` (user/password authentication, :mod:`gcs.credentials`). An identity
+            named ``operator`` may ask the gcs for its status and send it commands.
+    """
     name = fleet.name
     root = keys.fleet_root(name)
     rules = [
@@ -99,6 +105,7 @@ def access_control(fleet: Fleet, who: list[Identity]) -> dict:
             ["declare_liveliness_subscriber", "liveliness_query"],
             [keys.alive(name, "gcs")],
         ),
+        _rule("operator-ask", ["ingress"], ["query"], [keys.all_commands(name), keys.gcs_status(name)]),
     ]
     subjects = []
     policies = [
@@ -106,7 +113,9 @@ def access_control(fleet: Fleet, who: list[Identity]) -> dict:
         {"rules": ["deliver", "sitl-publish", "sitl-answer", "sitl-alive"], "subjects": ["sitl"]},
     ]
     for ident in who:
-        subjects.append({"id": ident.name, "cert_common_names": [ident.name]})
+        subjects.append({"id": ident.name, subject: [ident.name]})
+        if ident.name == "operator":
+            policies.append({"rules": ["deliver", "operator-ask"], "subjects": [ident.name]})
         if not ident.agents:
             continue
         own = f"own-{ident.name}"
