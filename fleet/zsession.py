@@ -18,6 +18,7 @@ from typing import Any
 
 import zenoh
 
+from fleet.codecs import MAX_PAYLOAD
 from fleet.errors import FleetError
 
 log = logging.getLogger(__name__)
@@ -25,6 +26,14 @@ log = logging.getLogger(__name__)
 
 class ZenohUnavailableError(FleetError):
     """The router did not answer in time."""
+
+
+def _limits(conf: zenoh.Config) -> zenoh.Config:
+    """Multicast scouting off, and no message larger than a payload any decoder takes (Zenoh
+    would reassemble up to 1 GiB for one hostile put or query)."""
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/rx/max_message_size", str(MAX_PAYLOAD))
+    return conf
 
 
 def client_config(router: str, config_path: Path | None = None) -> zenoh.Config:
@@ -36,8 +45,7 @@ def client_config(router: str, config_path: Path | None = None) -> zenoh.Config:
         conf = zenoh.Config.from_file(str(config_path))
     else:
         conf = zenoh.Config.from_json5(json.dumps({"mode": "client", "connect": {"endpoints": [router]}}))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
+    return _limits(conf)
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
@@ -60,8 +68,7 @@ def router_config(listen: list[str], config_path: Path | None = None) -> zenoh.C
     else:
         doc: dict[str, Any] = {"mode": "router", "listen": {"endpoints": listen}}
         conf = zenoh.Config.from_json5(json.dumps(doc))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
+    return _limits(conf)
 
 
 def open_client(

@@ -4,6 +4,7 @@ vehicle so tests do not disturb each other."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Iterator
@@ -395,3 +396,51 @@ def test_the_sitl_flies_without_a_router_and_attaches_the_world_when_one_comes(t
         if router is not None:
             router.stop()
     assert "the vehicles are served meanwhile" in sitl.log()
+
+
+def test_a_huge_zone_query_is_refused_and_the_vehicles_fly_on(tmp_path: Path) -> None:
+    """A 30 MB query to the world sensor: refused before it is copied or parsed (it used to take
+    the GIL from the physics for seconds), and the vehicle's telemetry keeps coming."""
+    import threading
+
+    from support import free_tcp_port
+
+    from fleet import keys
+    from fleet.fleetfile import load
+    from fleet.zsession import open_client
+
+    base = free_udp_base(9)
+    fleet_path = write_fleet(tmp_path / "fleet.toml", base, layers=1, router_port=free_tcp_port())
+    fleet = load(fleet_path)
+    router = Process(["-m", "gcs", "router", "--fleet", str(fleet_path)], tmp_path / "router.log")
+    sitl = Process(["-m", "sitl.cli", "--fleet", str(fleet_path)], tmp_path / "sitl.log")
+    session = open_client(fleet.zenoh.router, None, 20.0)
+    c = MavClient(base)
+    answers: list[str] = []
+    try:
+        c.connect(10.0)
+        zone = [[-10.0, -10.0], [10.0, -10.0], [0.0, 10.0]]
+        payload = ('{"zone": ' + str(zone) + ', "pad": "' + "x" * 30_000_000 + '"}').encode()
+
+        def attack() -> None:
+            for r in session.get(keys.world_targets(fleet.name), payload=payload, timeout=10.0):
+                answers.append(r.err.payload.to_string() if r.ok is None else "answered")
+
+        stamps: list[float] = []
+        thread = threading.Thread(target=attack)
+        thread.start()
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            got = c.pump(0.02)
+            if any(m.get_type() == "GLOBAL_POSITION_INT" for m in got):
+                stamps.append(time.monotonic())
+            c.heartbeat()
+        thread.join(15.0)
+        gaps = [b - a for a, b in itertools.pairwise(stamps)]
+        assert len(stamps) > 10 and max(gaps) < 1.0, (len(stamps), max(gaps, default=None))
+        assert answers and all("at most 4096" in a for a in answers), answers
+    finally:
+        c.close()
+        session.close()
+        assert sitl.stop() == 0, sitl.log()[-2000:]
+        router.stop()
