@@ -25,7 +25,7 @@ from covernet.planning import Plan
 from covernet.targets import Targets
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission
-from fleet.fleetfile import Fleet
+from fleet.fleetfile import MAX_FLEET_FILE_BYTES, Fleet
 from fleet.ids import parse_agent_id
 from gcs import report
 from gcs.mission import mission_for, plan_for
@@ -219,11 +219,19 @@ class GroundStation:
             query.reply(keys.mission(self.fleet.name), self.mission.encode())
 
     def _on_status_query(self, query) -> None:
-        query.reply(keys.gcs_status(self.fleet.name), json.dumps(self.status()).encode())
+        try:
+            query.reply(keys.gcs_status(self.fleet.name), json.dumps(self.status()).encode())
+        except Exception as exc:  # on zenoh's thread: answered with the reason, never raised
+            log.exception("gcs status failed")
+            query.reply_err(f"gcs status failed: {type(exc).__name__}".encode())
 
     def _on_command(self, query) -> None:
         verb = str(query.key_expr).rsplit("/", 1)[-1]
-        payload = query.payload.to_bytes() if query.payload is not None else b""
+        raw = query.payload
+        if raw is not None and len(raw) > MAX_FLEET_FILE_BYTES:  # refused before it is copied
+            query.reply_err(b"the payload is too large")
+            return
+        payload = raw.to_bytes() if raw is not None else b""
         done = threading.Event()
         result: dict = {}
         self._queue("command", (verb, payload, done, result))
@@ -355,7 +363,7 @@ class GroundStation:
     def _update_from(self, payload: bytes) -> dict:
         """``gcs cmd update``: a fleet file's text; same fleet, same vehicles, new mission."""
         from fleet.errors import FleetError
-        from fleet.fleetfile import MAX_FLEET_FILE_BYTES, load
+        from fleet.fleetfile import load
 
         if len(payload) > MAX_FLEET_FILE_BYTES:
             return {"ok": False, "error": "the fleet file is too large"}
