@@ -160,3 +160,69 @@ def test_every_hostile_file_gets_a_one_line_error_and_exit_2(tmp_path: Path) -> 
         lines = out.stderr.strip().splitlines()
         assert out.returncode == 2, (name, out.stderr[-2000:])
         assert len(lines) == 1 and lines[0].startswith("gcs plan: error: "), (name, lines[-5:])
+
+
+def test_gcs_run_leaves_on_a_bug_instead_of_hanging(monkeypatch, capsys) -> None:
+    """After an unexpected error in its loop the gcs used to print it and stay up, its liveliness
+    token alive, answering nothing. Now it says so, closes the gcs and its session (the token
+    goes, so the bridges apply the mission's on_gcs_loss) and exits 1. The session and the gcs
+    are stand-ins here: this is a test of cmd_run's own handling."""
+    import argparse
+    import signal
+
+    from gcs import live
+
+    closed: list[str] = []
+
+    class Session:
+        def close(self) -> None:
+            closed.append("session")
+
+    class Station:
+        stage_failed = None
+
+        def __init__(self, *args, **kwargs) -> None:
+            pass
+
+        def step(self) -> None:
+            raise RuntimeError("a bug")
+
+        def close(self) -> None:
+            closed.append("gcs")
+
+    monkeypatch.setattr(live, "open_client", lambda *a, **k: Session())
+    monkeypatch.setattr(live, "GroundStation", Station)
+    handlers = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    args = argparse.Namespace(
+        fleet=None,
+        targets=None,
+        zenoh=None,
+        zenoh_timeout_s=1.0,
+        record=None,
+        time_scale=1.0,
+        no_bring_up=False,
+    )
+    try:
+        assert live.cmd_run(args) == 1
+    finally:
+        signal.signal(signal.SIGINT, handlers[0])
+        signal.signal(signal.SIGTERM, handlers[1])
+    assert closed == ["gcs", "session"]
+    err = capsys.readouterr().err
+    assert "RuntimeError: a bug" in err and "on_gcs_loss = 'continue'" in err
+
+
+def test_an_update_nested_too_deeply_is_refused_with_a_reason(tmp_path: Path) -> None:
+    """``cmd/update`` with a 100 kB nested TOML raised RecursionError, which nothing caught."""
+    import types
+
+    from fleet.fleetfile import load
+    from gcs.daemon import GroundStation
+
+    path = tmp_path / "fleet.toml"
+    path.write_text((REPO / "deploy" / "fleet.toml").read_text())
+    station = types.SimpleNamespace(fleet=load(path))
+    deep = b"[x]\ny = " + b"[" * 50_000 + b"]" * 50_000 + b"\n"
+    out = GroundStation._update_from(station, deep)
+    assert out["ok"] is False and "nested too deeply" in out["error"], out
+    assert str(tmp_path) not in out["error"] and not list(tmp_path.glob(".update-*"))
