@@ -25,10 +25,9 @@ import numpy as np
 
 from covernet import metrics, placement
 from covernet.mapgen import FAMILIES, map_suite
-from covernet.simulate import simulate
 from covernet.zones import planar
 from fleet.fleetfile import load
-from gcs.mission import plan_for
+from gcs.mission import fly, plan_for
 
 FIRST_SEED = 1000
 #: Locational costs under this (m²) are nil: every target has an agent on it.
@@ -63,22 +62,9 @@ def fly_map(args: tuple[int, int, float, str | None]) -> dict:
         "cost": metrics.locational_cost(ours.desired_positions[:, : m.dim], pts, targets.intensity),
         "own_cost": metrics.locational_cost(own.desired_positions[:, : m.dim], pts, targets.intensity),
     }
-    for key, separation, the_plan in (("sep", m.separation, ours), ("law", None, own)):
+    for key, the_plan in (("sep", ours), ("law", own)):
         started = time.perf_counter()
-        flight = simulate(
-            fleet.network,
-            targets,
-            m.leader_gains,
-            fleet.spawn_positions(),
-            duration_s=duration_s,
-            rate_hz=m.setpoint_rate_hz,
-            epsilon=m.epsilon,
-            sigma_m=m.regeneration_sigma_m,
-            resolution=m.regeneration_resolution,
-            follower_gains=m.follower_gains,
-            separation=separation,
-            normalization=m.centroid,
-        )
+        flight = fly(fleet, targets, duration_s, law_alone=key == "law")
         err = metrics.max_error(flight.positions, the_plan.desired_positions)
         row[key] = {
             "closest_m": metrics.min_separation(flight.t_s, flight.positions, horizontal=True).distance_m,

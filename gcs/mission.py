@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from covernet.network import ROLE_FOLLOWER
 from covernet.planning import Plan, plan
 from covernet.separation import clearance_of
+from covernet.shaping import VEHICLE, ShapeLimits
+from covernet.simulate import Flight, simulate
 from covernet.targets import Targets
 from fleet.codecs import AgentSpec, Mission
 from fleet.fleetfile import Fleet
@@ -77,4 +81,36 @@ def plan_for(fleet: Fleet, targets: Targets, keep_clear: bool = True) -> Plan:
         m.regeneration_resolution,
         epsilon=m.epsilon,
         clearance=None if m.separation is None or not keep_clear else clearance_of(m.separation),
+    )
+
+
+def fly(
+    fleet: Fleet,
+    targets: Targets,
+    duration_s: float,
+    *,
+    law_alone: bool = False,
+    shaping: ShapeLimits | None = VEHICLE,
+    progress: Callable[[float], None] | None = None,
+) -> Flight:
+    """The dry run of the fleet file's mission on ``targets`` (what ``gcs simulate`` flies):
+    its gains, rate, weight bound, regeneration, centroid form and separation (none with
+    ``law_alone``: the paper's law as written), from the fleet's spawn positions, ``duration_s``
+    simulated seconds, on ArduCopter-shaped vehicles unless ``shaping`` says otherwise."""
+    m = fleet.mission
+    return simulate(
+        fleet.network,
+        targets,
+        m.leader_gains,
+        fleet.spawn_positions(),
+        duration_s=duration_s,
+        rate_hz=m.setpoint_rate_hz,
+        epsilon=m.epsilon,
+        sigma_m=m.regeneration_sigma_m,
+        resolution=m.regeneration_resolution,
+        progress=progress,
+        follower_gains=m.follower_gains,
+        separation=None if law_alone else m.separation,
+        normalization=m.centroid,
+        shaping=shaping,
     )

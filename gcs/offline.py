@@ -11,12 +11,12 @@ import numpy as np
 
 from covernet.planning import Plan
 from covernet.shaping import VEHICLE
-from covernet.simulate import Flight, simulate
+from covernet.simulate import Flight
 from covernet.targets import Targets
 from fleet.fleetfile import Fleet, load
 from fleet.ids import parse_ids
 from gcs import plots, recorder, report
-from gcs.mission import plan_for
+from gcs.mission import fly, plan_for
 from gcs.progress import Progress
 
 #: ``gcs simulate --vehicle-model``: the autopilot's target shaping of each.
@@ -83,21 +83,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result, plan_elapsed = make_plan(fleet, targets)
     m = fleet.mission
     progress = Progress("dry run", enabled=not args.quiet)
-    flight = simulate(
-        fleet.network,
-        targets,
-        m.leader_gains,
-        fleet.spawn_positions(),
-        duration_s=args.duration_s,
-        rate_hz=m.setpoint_rate_hz,
-        epsilon=m.epsilon,
-        sigma_m=m.regeneration_sigma_m,
-        resolution=m.regeneration_resolution,
-        progress=progress,
-        follower_gains=m.follower_gains,
-        separation=m.separation,
-        normalization=m.centroid,
-        shaping=VEHICLE_MODELS[args.vehicle_model],
+    flight = fly(
+        fleet, targets, args.duration_s, shaping=VEHICLE_MODELS[args.vehicle_model], progress=progress
     )
     doc = report.simulate_document(
         fleet,

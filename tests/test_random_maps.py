@@ -10,9 +10,8 @@ from support import REPO
 
 from covernet import metrics, placement
 from covernet.mapgen import map_suite
-from covernet.simulate import simulate
 from fleet.fleetfile import load
-from gcs.mission import plan_for
+from gcs.mission import fly, plan_for
 
 MAPS = 24
 FIRST_SEED = 500
@@ -38,18 +37,7 @@ def test_a_random_map_keeps_the_separation_and_settles(fleet, index: int) -> Non
     clear_m = m.separation.min_m + m.separation.margin_m
     d = np.hypot(*(p.desired_positions[:, None, :2] - p.desired_positions[None, :, :2]).T)
     assert d[np.triu_indices(len(d), 1)].min() >= clear_m - 1e-9, targets.name
-    flight = simulate(
-        fleet.network,
-        targets,
-        m.leader_gains,
-        fleet.spawn_positions(),
-        duration_s=DURATION_S,
-        rate_hz=m.setpoint_rate_hz,
-        epsilon=m.epsilon,
-        follower_gains=m.follower_gains,
-        separation=m.separation,
-        normalization=m.centroid,
-    )
+    flight = fly(fleet, targets, DURATION_S)
     closest = metrics.min_separation(flight.t_s, flight.positions, horizontal=True)
     assert closest.distance_m >= m.separation.min_m, f"{targets.name}: {closest}"
     err = metrics.max_error(flight.positions, p.desired_positions)

@@ -21,7 +21,7 @@ from covernet.separation import (
 from covernet.simulate import simulate
 from covernet.targets import Targets
 from fleet.fleetfile import builtin_for, load
-from gcs.mission import plan_for
+from gcs.mission import fly, plan_for
 
 P = SeparationParams()
 #: The distance the cell keeps at rest: min_m and a quarter of the margin (1.1 m).
@@ -217,22 +217,8 @@ def test_bad_parameters_are_refused() -> None:
 
 def _dry_run(targets: Targets, separation: SeparationParams | None):
     fleet = load(REPO / "deploy" / "fleet.toml")
-    m = fleet.mission
     p = plan_for(fleet, targets, keep_clear=separation is not None)
-    flight = simulate(
-        fleet.network,
-        targets,
-        m.leader_gains,
-        fleet.spawn_positions(),
-        duration_s=50.0,
-        rate_hz=m.setpoint_rate_hz,
-        epsilon=m.epsilon,
-        sigma_m=m.regeneration_sigma_m,
-        resolution=m.regeneration_resolution,
-        follower_gains=m.follower_gains,
-        separation=separation,
-        normalization=m.centroid,
-    )
+    flight = fly(fleet, targets, 50.0, law_alone=separation is None)
     err = metrics.max_error(flight.positions, p.desired_positions)
     sep = metrics.min_separation(flight.t_s, flight.positions, horizontal=True)
     return metrics.settle_time(flight.t_s, err, 0.1), sep.distance_m
