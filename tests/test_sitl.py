@@ -374,6 +374,11 @@ def test_the_sitl_flies_without_a_router_and_attaches_the_world_when_one_comes(t
     try:
         assert c.connect(10.0).get_srcSystem() == 1  # no router anywhere
         assert c.set_mode(GUIDED).result == M.MAV_RESULT_ACCEPTED
+        deadline = time.monotonic() + 15.0  # the world's first attempt gives up (1 s), the vehicles fly on
+        while "the vehicles are served meanwhile" not in sitl.log() and time.monotonic() < deadline:
+            c.pump(0.2)
+        assert "the vehicles are served meanwhile" in sitl.log(), sitl.log()[-2000:]
+        assert c.now("HEARTBEAT") is not None
         router = Process(["-m", "gcs", "router", "--fleet", str(fleet_path)], tmp_path / "router.log")
         session = open_client(fleet.zenoh.router, None, 20.0)
         try:
@@ -395,7 +400,6 @@ def test_the_sitl_flies_without_a_router_and_attaches_the_world_when_one_comes(t
         assert sitl.stop() == 0, sitl.log()[-2000:]
         if router is not None:
             router.stop()
-    assert "the vehicles are served meanwhile" in sitl.log()
 
 
 def test_a_huge_zone_query_is_refused_and_the_vehicles_fly_on(tmp_path: Path) -> None:
