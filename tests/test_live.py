@@ -367,6 +367,8 @@ def _log_summary(path: Path) -> tuple[int, dict, str]:
 
 
 def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet) -> None:
+    live.wait("the fleet at its plan", _all_near_plan, 60.0)
+    time.sleep(2.5)  # past the recorder's 1 s flush: the log holds the fleet at its plan
     old = live.status()
     killed, killed_log = live.procs["gcs"], live.gcs_log
     killed.kill()  # SIGKILL: no landing, no closing of its flight log
@@ -384,7 +386,10 @@ def test_a_restarted_gcs_takes_the_fleet_over_without_re_arming(live: LiveFleet)
     assert doc["log"]["messages"] >= 0.9 * old["recorder"]["messages"], why
     assert doc["flight"]["converged_0p5_s"] is not None, why
     kinds = {e["kind"] for e in doc["events"]}
-    assert {"stage", "converged", "mission"} <= kinds, kinds
+    # the first gcs brought the fleet up; one that took it over (a rerun kills that one) probed
+    assert ({"stage", "converged", "mission"} if killed_log.name == "gcs-1.mcap" else {"probe"}) <= kinds, (
+        kinds
+    )
     repaired = killed_log.with_suffix(".fixed.mcap")
     out = subprocess.run(
         [sys.executable, "-m", "gcs", "log", "repair", str(killed_log), "--out", str(repaired)],
