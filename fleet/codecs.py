@@ -526,14 +526,15 @@ class Coverage:
             raise CodecError("weights: not a table")
         weights = {}
         for k, v in raw.items():
+            the_id = parse_agent_id(k)
             if (
-                not k.isdigit()
+                the_id is None
                 or isinstance(v, bool)
                 or not isinstance(v, (int, float))
                 or not math.isfinite(v)
             ):
                 raise CodecError("weights: id -> finite number")
-            weights[int(k)] = float(v)
+            weights[the_id] = float(v)
         count = doc.get("zone_count", 0)
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             raise CodecError("zone_count: not a count")

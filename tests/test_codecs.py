@@ -222,3 +222,6 @@ def test_a_report_is_only_believed_on_its_own_agent_s_key() -> None:
     assert Coverage.decode(cov.encode(), expected_id=7) == cov
     with pytest.raises(CodecError, match="agent 8's key"):
         Coverage.decode(cov.encode(), expected_id=8)
+    for key in ("\u00b3", "9" * 5000, "+1", " 1"):  # the weight key that ended gcs up
+        with pytest.raises(CodecError, match="weights"):
+            Coverage.decode(cov.encode().replace(b'"1":', json.dumps(key).encode() + b":"))

@@ -424,6 +424,13 @@ def test_a_huge_zone_query_is_refused_and_the_vehicles_fly_on(tmp_path: Path) ->
     try:
         c.connect(10.0)
         zone = [[-10.0, -10.0], [10.0, -10.0], [0.0, 10.0]]
+        small = ('{"zone": ' + str(zone) + "}").encode()
+        deadline = time.monotonic() + 30.0  # the world attaches once it reaches the router
+        while not [
+            r for r in session.get(keys.world_targets(fleet.name), payload=small, timeout=2.0) if r.ok
+        ]:
+            assert time.monotonic() < deadline, sitl.log()[-2000:]
+            time.sleep(0.3)
         payload = ('{"zone": ' + str(zone) + ', "pad": "' + "x" * 30_000_000 + '"}').encode()
 
         def attack() -> None:
