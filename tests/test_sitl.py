@@ -455,3 +455,86 @@ def test_a_huge_zone_query_is_refused_and_the_vehicles_fly_on(tmp_path: Path) ->
         session.close()
         assert sitl.stop() == 0, sitl.log()[-2000:]
         router.stop()
+
+
+def test_a_flood_of_heavy_zone_queries_never_holds_up_the_physics(tmp_path: Path) -> None:
+    """Valid queries can be costly (a zone over the whole map of a large world answers every
+    target): two clients asking them back to back must not starve the vehicles, whose
+    telemetry keeps its rate (the sensor answers in its own process, not beside the physics)."""
+    import threading
+
+    import numpy as np
+    from support import free_tcp_port
+
+    from fleet import keys
+    from fleet.fleetfile import load
+    from fleet.zsession import open_client
+
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(-45.0, 45.0, size=(200_000, 2))
+    csv = tmp_path / "targets.csv"
+    with csv.open("w") as fh:
+        fh.write("x,y,z,intensity\n")
+        np.savetxt(
+            fh, np.column_stack([xy, np.zeros(len(xy)), np.full(len(xy), 0.5)]), fmt="%.3f", delimiter=","
+        )
+    base = free_udp_base(9)
+    fleet_path = write_fleet(tmp_path / "fleet.toml", base, layers=1, router_port=free_tcp_port())
+    fleet = load(fleet_path)
+    router = Process(["-m", "gcs", "router", "--fleet", str(fleet_path)], tmp_path / "router.log")
+    sitl = Process(
+        [
+            "-m",
+            "sitl.cli",
+            "--fleet",
+            str(fleet_path),
+            "--targets",
+            str(csv),
+            "--stats-json",
+            str(tmp_path / "s.json"),
+        ],
+        tmp_path / "sitl.log",
+    )
+    session = open_client(fleet.zenoh.router, None, 20.0)
+    c = MavClient(base)
+    answered: list[int] = []
+    stop = threading.Event()
+    try:
+        c.connect(10.0)
+        whole = b'{"zone": [[-200.0, -200.0], [200.0, -200.0], [0.0, 200.0]]}'
+        deadline = time.monotonic() + 30.0
+        while not [
+            r for r in session.get(keys.world_targets(fleet.name), payload=whole, timeout=5.0) if r.ok
+        ]:
+            assert time.monotonic() < deadline, sitl.log()[-2000:]
+            time.sleep(0.3)
+
+        def flood() -> None:
+            while not stop.is_set():
+                for r in session.get(keys.world_targets(fleet.name), payload=whole, timeout=10.0):
+                    if r.ok is not None:
+                        answered.append(len(r.ok.payload))
+
+        threads = [threading.Thread(target=flood) for _ in range(2)]
+        for t in threads:
+            t.start()
+        stamps: list[float] = []
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            got = c.pump(0.02)
+            if any(m.get_type() == "GLOBAL_POSITION_INT" for m in got):
+                stamps.append(time.monotonic())
+            c.heartbeat()
+        stop.set()
+        for t in threads:
+            t.join(20.0)
+        gaps = [b - a for a, b in itertools.pairwise(stamps)]
+        assert len(answered) >= 4, answered  # the flood was answered (each answer: every target)
+        assert all(n > 200_000 * 32 for n in answered)
+        assert len(stamps) > 20 and max(gaps) < 0.5, (len(stamps), max(gaps, default=None))
+    finally:
+        stop.set()
+        c.close()
+        session.close()
+        assert sitl.stop() == 0, sitl.log()[-2000:]
+        router.stop()
