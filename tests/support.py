@@ -28,9 +28,11 @@ LIVE_FLIGHT = pytest.mark.flaky(reruns=1, reruns_delay=2)
 
 
 def free_udp_base(count: int, stride: int = 10) -> int:
-    """A base port such that ``base + stride * k`` (k < count) are all free UDP ports on loopback."""
+    """A base port such that ``base + stride * k`` (k < count) are all free UDP ports on loopback,
+    below Linux's ephemeral range (32768 up), from which clients' own sockets are bound."""
+    span = 32768 - 20000 - stride * count
     for _ in range(200):
-        base = 20000 + (os.getpid() * 37 + int(time.time() * 1000)) % 30000
+        base = 20000 + (os.getpid() * 37 + int(time.time() * 1000)) % span
         base -= base % stride
         socks = []
         try:

@@ -1,6 +1,8 @@
-"""Clients not written here fly a sitl vehicle: a plain pymavlink (mavutil) script and MAVSDK,
-a stock ground-station library. Connect, see it, GUIDED, arm, take off, fly to a local target,
-land, with correct telemetry throughout."""
+"""Clients not written here fly a sitl vehicle: a plain pymavlink (mavutil) script, MAVSDK and
+MAVProxy, stock ground-station tools. Connect, see it, GUIDED, arm, take off, fly to a local
+target, land, with correct telemetry throughout. The sitl runs as a user starts it alone,
+``sitl --fleet F``, with no Zenoh router anywhere (its world sensor keeps trying to attach), as
+ArduPilot's SITL flies standalone."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from support import Process, free_udp_base, write_fleet
+from support import Process, free_tcp_port, free_udp_base, write_fleet
 
 SPEEDUP = 3.0
 
@@ -17,9 +19,10 @@ SPEEDUP = 3.0
 def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     tmp = tmp_path_factory.mktemp("clients")
     base = free_udp_base(9)
-    fleet = write_fleet(tmp / "fleet.toml", base, layers=1)
+    fleet = write_fleet(tmp / "fleet.toml", base, layers=1, router_port=free_tcp_port())
     proc = Process(
-        ["-m", "sitl.cli", "--fleet", str(fleet), "--no-world", "--speedup", str(SPEEDUP)], tmp / "sitl.log"
+        ["-m", "sitl.cli", "--fleet", str(fleet), "--zenoh-timeout-s", "1", "--speedup", str(SPEEDUP)],
+        tmp / "sitl.log",
     )
     time.sleep(1.0)
     try:
@@ -152,3 +155,64 @@ def test_mavsdk_flies_a_vehicle(sitl: int) -> None:
         assert telemetry.landed_state() == LandedState.ON_GROUND
     finally:
         instance.destroy()
+
+
+def _mavproxy() -> str | None:
+    """MAVProxy's launcher: ``$COVERNET_MAVPROXY``, else ``mavproxy.py`` on the PATH. It is not a
+    test extra (its install pulls in OpenCV, about 1.6 GB)."""
+    import os
+    import shutil
+
+    return os.environ.get("COVERNET_MAVPROXY") or shutil.which("mavproxy.py")
+
+
+@pytest.mark.skipif(_mavproxy() is None, reason="MAVProxy not installed (set COVERNET_MAVPROXY)")
+def test_mavproxy_flies_a_vehicle(sitl: int, tmp_path) -> None:
+    """MAVProxy, typed at as an operator would: GUIDED, arm, take off, land; it reads ArduCopter's
+    mode names from the heartbeat, the acks and the autopilot's messages."""
+    import os
+    import signal
+    import subprocess
+
+    port = sitl + 10 * 6  # agent 7
+    log_path = tmp_path / "mavproxy.log"
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(
+            [_mavproxy(), f"--master=udpout:127.0.0.1:{port}", "--state-basedir", str(tmp_path)],
+            stdin=subprocess.PIPE,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            cwd=tmp_path,
+        )
+    try:
+
+        def expect(text: str, timeout_s: float) -> None:
+            deadline = time.monotonic() + timeout_s
+            while text not in log_path.read_text(errors="replace") and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert text in log_path.read_text(errors="replace"), log_path.read_text(errors="replace")[-3000:]
+
+        def type_line(line: str) -> None:
+            proc.stdin.write((line + "\n").encode())
+            proc.stdin.flush()
+
+        expect("Mode STABILIZE", 20.0)  # ArduCopter's names, not Mode(0x..)
+        type_line("mode GUIDED")
+        expect("Mode GUIDED", 10.0)
+        type_line("arm throttle")
+        expect("ARMED", 10.0)
+        type_line("takeoff 8")
+        expect("Takeoff complete", 30.0)
+        type_line("mode LAND")
+        expect("DISARMED", 40.0)
+        text = log_path.read_text(errors="replace")
+        assert "DO_SET_MODE: ACCEPTED" in text and "NAV_TAKEOFF: ACCEPTED" in text
+        assert "fence breach" not in text.lower()
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait(10)
