@@ -33,6 +33,51 @@ def max_error(positions: np.ndarray, desired: np.ndarray) -> np.ndarray:
     return np.sqrt(((positions - desired[None]) ** 2).sum(-1)).max(-1)
 
 
+#: An agent off its plan that closed on it slower than this over the flight's last
+#: ``STILL_WINDOW_S`` is stalled (held, or circling in place), not still on its way, m/s.
+STILL_M_S = 0.05
+STILL_WINDOW_S = 5.0
+
+
+@dataclass(frozen=True)
+class Unsettled:
+    """An agent not within the threshold of its desired position at a flight's end.
+
+    Attributes:
+        agent: its id (1-based).
+        error_m: its final distance to its desired position, metres.
+        closing_m_s: how fast that distance fell over the flight's last ``STILL_WINDOW_S``
+            (negative: it grew).
+        stalled: ``closing_m_s`` is under ``STILL_M_S``: flying longer will not bring it in.
+    """
+
+    agent: int
+    error_m: float
+    closing_m_s: float
+    stalled: bool
+
+
+def unsettled(
+    t_s: np.ndarray, positions: np.ndarray, desired: np.ndarray, threshold_m: float = 0.1
+) -> list[Unsettled]:
+    """The agents farther than ``threshold_m`` from their desired positions at the end of a
+    flight, farthest first.
+
+    Args:
+        t_s: ``(T,)`` seconds; positions: ``(T, N, 3)``; desired: ``(N, 3)``.
+    """
+    final = np.linalg.norm(positions[-1] - desired, axis=-1)
+    start = int(np.searchsorted(t_s, t_s[-1] - STILL_WINDOW_S))
+    span_s = float(t_s[-1] - t_s[start])
+    before = np.linalg.norm(positions[start] - desired, axis=-1)
+    closing = (before - final) / span_s if span_s > 0 else np.zeros(len(final))
+    off = np.flatnonzero(final > threshold_m)
+    off = off[np.argsort(-final[off], kind="stable")]
+    return [
+        Unsettled(int(i) + 1, float(final[i]), float(closing[i]), bool(closing[i] < STILL_M_S)) for i in off
+    ]
+
+
 @dataclass(frozen=True)
 class Separation:
     """The closest approach of two agents over a flight."""

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from covernet.metrics import STILL_WINDOW_S
 from covernet.planning import Plan
 from covernet.shaping import VEHICLE
 from covernet.simulate import Flight
@@ -121,7 +122,24 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"locational cost {f['locational_cost']:.3f} (Lloyd {f['lloyd_locational_cost']:.3f}) -> {args.json}",
             file=sys.stderr,
         )
+        if f["unsettled"]:
+            print(unsettled_note(f["unsettled"], f["duration_s"]), file=sys.stderr)
     return 0
+
+
+def unsettled_note(unsettled: list[dict], duration_s: float, shown: int = 6) -> str:
+    """One line on the agents a flight left off their plan: how many, how many are stalled (no
+    longer closing on it), the worst ones."""
+    stalled = sum(u["stalled"] for u in unsettled)
+    worst = ", ".join(
+        f"agent {u['agent']} {u['to_plan_m']:.2f} m{' (stalled)' if u['stalled'] else ''}"
+        for u in unsettled[:shown]
+    )
+    more = f", and {len(unsettled) - shown} more" if len(unsettled) > shown else ""
+    why = (
+        f", {stalled} of them no longer closing on it (over the last {STILL_WINDOW_S:g} s)" if stalled else ""
+    )
+    return f"not settled: {len(unsettled)} agent(s) more than 0.1 m from their plan after {duration_s:.0f} s{why}: {worst}{more}"
 
 
 def _fmt_s(value: float | None) -> str:

@@ -286,6 +286,15 @@ def flight_section(plan: Plan, flight: Flight, targets: Targets, rate_hz: float)
         "converged_0p5_s": _round(metrics.settle_time(t, err, 0.5), 6),
         "converged_0p1_s": _round(metrics.settle_time(t, err, 0.1), 6),
         "final_max_error_m": _round(float(err[-1])),
+        "unsettled": [
+            {
+                "agent": u.agent,
+                "to_plan_m": _round(u.error_m),
+                "closing_m_s": _round(u.closing_m_s),
+                "stalled": u.stalled,
+            }
+            for u in metrics.unsettled(t, flight.positions, plan.desired_positions)
+        ],
         "min_separation_m": _round(sep.distance_m),
         "min_separation": {"t_s": _round(sep.t_s, 6), "agents": [sep.agent_a, sep.agent_b]},
         "min_horizontal_separation_m": _round(sep_h.distance_m),

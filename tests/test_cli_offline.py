@@ -63,6 +63,7 @@ def test_simulate_converges_and_plots(tmp_path: Path) -> None:
     assert flight["min_horizontal_separation_m"] >= 1.0
     assert flight["converged_0p5_s"] <= flight["converged_0p1_s"]
     assert flight["final_max_error_m"] < 0.1
+    assert flight["unsettled"] == [] and "not settled" not in proc.stderr
     assert flight["weights"]["all_positive"]
     assert flight["weights"]["final_max_sum_error"] < 1e-9
     assert flight["lloyd_locational_cost"] <= flight["plan_locational_cost"] + 1e-9

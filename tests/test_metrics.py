@@ -16,6 +16,7 @@ from covernet.metrics import (
     max_error,
     min_separation,
     settle_time,
+    unsettled,
     weight_error,
 )
 
@@ -196,3 +197,40 @@ def test_min_separation_at_one_level_brute_force(seed: int, n: int, steps: int) 
     d[dz > 2.0] = np.inf
     d[:, np.arange(n), np.arange(n)] = np.inf
     assert sep.distance_m == pytest.approx(d.min())
+
+
+@given(
+    st.lists(
+        st.tuples(st.floats(0.0, 50.0), st.floats(-2.0, 2.0), st.floats(0.0, 6.283), st.floats(0.0, 1.0)),
+        min_size=1,
+        max_size=8,
+    )
+)
+@settings(max_examples=60, deadline=None)
+def test_unsettled_names_every_agent_off_its_plan_and_which_stopped_closing(agents: list) -> None:
+    """Each agent ends ``final`` metres off its plan after closing at ``rate`` m/s over the last
+    5 s (in a direction ``angle``), and jitters by ``jitter`` m on the way: exactly those over
+    0.1 m are named, farthest first, stalled exactly when they closed slower than 0.05 m/s,
+    whatever the jitter (a vehicle circling in place is not on its way)."""
+    t = np.arange(0.0, 20.01, 0.05)
+    desired = np.zeros((len(agents), 3))
+    pos = np.zeros((len(t), len(agents), 3))
+    for k, (final, rate, angle, jitter) in enumerate(agents):
+        dist = np.clip(final + rate * (t[-1] - t), 0.0, None)
+        wobble = jitter * np.where(np.arange(len(t)) % 2 == 0, 1.0, -1.0)
+        wobble[-1] = 0.0
+        wobble[np.searchsorted(t, t[-1] - 5.0)] = 0.0
+        pos[:, k, 0] = dist * np.cos(angle) + wobble
+        pos[:, k, 1] = dist * np.sin(angle)
+    got = unsettled(t, pos, desired)
+    assert [u.agent for u in got] == sorted(
+        (k + 1 for k, a in enumerate(agents) if a[0] > 0.1), key=lambda a: (-agents[a - 1][0], a)
+    )
+    start = int(np.searchsorted(t, t[-1] - 5.0))
+    span_s = t[-1] - t[start]
+    for u in got:
+        final, rate = agents[u.agent - 1][:2]
+        closing = (max(final + rate * span_s, 0.0) - final) / span_s
+        assert u.error_m == pytest.approx(final, abs=1e-9)
+        assert u.closing_m_s == pytest.approx(closing, abs=1e-9)
+        assert u.stalled == (closing < 0.05)
