@@ -34,7 +34,7 @@ def max_error(positions: np.ndarray, desired: np.ndarray) -> np.ndarray:
 
 
 #: An agent off its plan that closed on it slower than this over the flight's last
-#: ``STILL_WINDOW_S`` is stalled (held, or circling in place), not still on its way, m/s.
+#: ``STILL_WINDOW_S`` is stalled, not still on its way, m/s.
 STILL_M_S = 0.05
 STILL_WINDOW_S = 5.0
 
@@ -48,7 +48,8 @@ class Unsettled:
         error_m: its final distance to its desired position, metres.
         closing_m_s: how fast that distance fell over the flight's last ``STILL_WINDOW_S``
             (negative: it grew).
-        stalled: ``closing_m_s`` is under ``STILL_M_S``: flying longer will not bring it in.
+        stalled: ``closing_m_s`` is under ``STILL_M_S``: it is not on its way in (held in a
+            crowd, circling in place, or waiting on an in-neighbour off its own point).
     """
 
     agent: int

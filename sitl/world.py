@@ -93,11 +93,9 @@ class SensorService:
 
     A query is answered inside zenoh's callback, as zenoh's own queryable examples do: the
     answer costs about 0.1 ms for a 500-target world, and handing it to another Python thread
-    would cost more than that in wake-up and GIL latency. It cannot hold up the physics: a
-    query over ``MAX_QUERY_BYTES`` is refused before it is copied, the zone test and the answer
-    are numpy operations that release the GIL, and the sitl switches threads every 0.5 ms
-    (measured: four clients asking back to back for every target of a 1,000,000-target world
-    left the vehicles' telemetry no gap over 0.33 s; ``tests/test_sitl.py``).
+    would cost more than that in wake-up and GIL latency. It does not hold up the physics: a
+    query over ``MAX_QUERY_BYTES`` is refused before it is copied, and the zone test and the
+    answer are numpy operations that release the GIL (``tests/test_sitl.py`` floods it).
 
     Args:
         session: an open Zenoh session.
