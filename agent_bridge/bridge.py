@@ -18,7 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from covernet import geometry, placement
-from covernet.law import STATE_EMPTY, STATE_NAMES, STATE_OK, STATE_REGENERATED, Decision, FollowerLaw
+from covernet.law import STATE_DEGENERATE, STATE_NAMES, Decision, FollowerLaw
 from covernet.separation import clearance_of, limit_speed, separate_one
 from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
@@ -45,6 +45,11 @@ NEARBY_HOLD_S = 0.5
 #: at a slow pace a wall-clock timeout expired before a loaded sitl answered, and the query
 #: asked again (half of 371,810 queries of a 1,461-agent flight went unanswered).
 SENSOR_QUERY_TIMEOUT_S = 0.5
+#: A zone short of one target's worth blends in its regeneration: the last regenerated answer
+#: serves, carried onto the zone, while every vertex is within ``tol`` of the zone it was asked
+#: for, or within the sensor's margin and younger than this (simulated seconds), so a settled
+#: follower decides on its own zone's regeneration and one in transit asks at most this often.
+REGEN_REFRESH_S = 0.5
 #: The ground station gone this long (simulated seconds) counts as lost for the mission's
 #: ``on_gcs_loss`` policy (its liveliness token goes when its process or its link dies).
 GCS_LOSS_S = 1.0
@@ -72,6 +77,8 @@ class SensorCache:
     points: np.ndarray
     intensity: np.ndarray
     regenerated: bool
+    #: the vehicle's simulated time when the answer came
+    sim_time_s: float = 0.0
     wide_frame: tuple[np.ndarray, np.ndarray] | None = None
     #: a regenerated answer's targets in barycentric coordinates of its zone ``(L, n+1)``
     lattice: np.ndarray | None = None
@@ -377,13 +384,15 @@ class Bridge:
         the follower does not ask again while its zone stays inside."""
         dim = self.mission.dim if self.mission else 2
         points, intensity = answer.positions[:, :dim], answer.intensity
+        self.query_pending_since = None
+        if query.regenerate and not answer.regenerated:
+            return  # a zone too flat to regenerate: it says nothing of the targets
         if answer.regenerated:
-            self.regen = SensorCache(query.zone, 0.0, points, intensity, True)
-            if query.margin_m > 0:
+            self.regen = SensorCache(query.zone, 0.0, points, intensity, True, self.sim_time_s)
+            if query.margin_m > 0 and not query.regenerate:
                 self.sensor = SensorCache(query.zone, query.margin_m, np.zeros((0, dim)), np.zeros(0), False)
         else:
-            self.sensor = SensorCache(query.zone, query.margin_m, points, intensity, False)
-        self.query_pending_since = None
+            self.sensor = SensorCache(query.zone, query.margin_m, points, intensity, False, self.sim_time_s)
 
     def query_timeout_wall_s(self) -> float:
         """Wall seconds a zone query may wait for its answer at the simulation's pace."""
@@ -524,9 +533,10 @@ class Bridge:
 
         The widened answer's targets serve while the zone stays inside the region it covered
         (a new query goes out when it leaves, and the old targets serve meanwhile). A zone
-        that holds none of them takes the last regenerated answer carried onto it (its lattice
-        at the same barycentric coordinates), and asks for a new one once a vertex has moved
-        ``sensor_margin_m`` (as far as a widened answer serves)."""
+        whose targets come to under one target's worth (none, or a few near its faces) blends
+        in the last regenerated answer carried onto it (its lattice at the same barycentric
+        coordinates), and asks for its own once a vertex has moved ``tol``, at most every
+        ``REGEN_REFRESH_S`` while within ``sensor_margin_m``."""
         mission = self.mission
         dim = mission.dim
         real, regen = self.sensor, self.regen
@@ -538,20 +548,27 @@ class Bridge:
             (real.points, real.intensity) if real is not None else (np.zeros((0, dim)), np.zeros(0))
         )
         earlier = self._earlier_xy(nbr)
-        decision = self.law.decide(nbr, points, intensity, None, self.pos_m, earlier)
-        state = decision.state
-        if state == STATE_EMPTY and regen is not None:
-            decision = self.law.decide(nbr, *regen.moved_to(zone), None, self.pos_m, earlier)
-            if decision.state == STATE_OK:
-                state = STATE_REGENERATED
+        regenerated = regen.moved_to(zone) if regen is not None else None
+        decision = self.law.decide(nbr, points, intensity, None, self.pos_m, earlier, regenerated)
         if (
-            state in (STATE_EMPTY, STATE_REGENERATED)
+            decision.state != STATE_DEGENERATE
+            and decision.share < 1.0
             and query is None
-            and (regen is None or not regen.covers(zone, max(tol, mission.sensor_margin_m)))
+            and not self._regen_serves(zone, tol)
         ):
-            query = ZoneQuery(zone, 0.0)  # no target inside: the sensor regenerates this zone's
-        self.zone_state = STATE_NAMES.get(state, str(state))
+            query = ZoneQuery(zone, 0.0, regenerate=True)
+        self.zone_state = STATE_NAMES.get(decision.state, str(decision.state))
         return decision, query
+
+    def _regen_serves(self, zone: np.ndarray, tol_m: float) -> bool:
+        """Whether the last regenerated answer still serves ``zone`` (see :meth:`_decide_zone`)."""
+        regen = self.regen
+        if regen is None:
+            return False
+        if regen.covers(zone, tol_m):
+            return True
+        young = self.sim_time_s - regen.sim_time_s < REGEN_REFRESH_S
+        return young and regen.covers(zone, max(tol_m, self.mission.sensor_margin_m))
 
     def _placement_input(self) -> Nearby | None:
         """The proximity reading when the placement reads it (a new one makes a new decision)."""

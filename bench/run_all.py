@@ -454,7 +454,23 @@ def _md_recorded(r: dict) -> str:
     return text
 
 
-def render(results: dict, info: dict, command: str, durations: dict) -> str:
+def earlier_sections(path: Path) -> tuple[str, dict[str, str]]:
+    """The sections of an earlier report, by title (the text under each ``## `` heading), and the
+    line that says when it was written ("" if there is none)."""
+    if not path.exists():
+        return "", {}
+    text = path.read_text()
+    written = next((line for line in text.splitlines() if line.startswith("Written by")), "")
+    sections: dict[str, str] = {}
+    for chunk in text.split("\n## ")[1:]:
+        title, _, body = chunk.partition("\n")
+        sections[title.strip()] = body.strip("\n")
+    return written, sections
+
+
+def render(
+    results: dict, info: dict, command: str, durations: dict, earlier: tuple[str, dict[str, str]] = ("", {})
+) -> str:
     out = [
         "# Benchmarks",
         "",
@@ -482,10 +498,19 @@ def render(results: dict, info: dict, command: str, durations: dict) -> str:
         ("recorder", "The flight recorder (`bench.bench_recorder --layers ...`)", md_recorder),
         ("large", "Large live fleets, slower than real time (`gcs up --speedup`)", md_large),
     ]
+    written, before = earlier
     for key, title, fn in sections:
         out += [f"## {title}", ""]
         if key not in results:
-            out += ["(not run this time)", ""]
+            kept = before.get(title, "")
+            if kept and not kept.startswith("(not run this time"):
+                # a part left out keeps the figures of the report it replaces, saying whose
+                if not kept.startswith("(not run this time; "):
+                    when = written.removeprefix("Written by ").split(" — ")[0] or "an earlier run"
+                    kept = f"(not run this time; the figures of {when}.)\n\n{kept}"
+                out += [kept, ""]
+            else:
+                out += ["(not run this time)", ""]
             continue
         out += [*fn(results[key]), "", f"({durations.get(key, 0):.0f} s)", ""]
     notes = REPO / "bench" / "NOTES.md"
@@ -531,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         + (" --large" if args.large else "")
         + (f" --skip {args.skip}" if args.skip else "")
     )
-    args.out.write_text(render(results, info, command, durations))
+    args.out.write_text(render(results, info, command, durations, earlier_sections(args.out)))
     if args.json:
         args.json.write_text(
             json.dumps({"machine": info, "results": results, "durations_s": durations}, indent=1)

@@ -184,9 +184,28 @@ def widen_simplex(simplex: np.ndarray, margin_m: float, reach: float = 3.0) -> n
 STRICT_MIN = 1e-9
 
 
+#: A target's share of its mass in a zone grows linearly from nothing where its smallest
+#: barycentric coordinate there is ``epsilon`` to all of it ``COUNT_RAMP`` further in.
+COUNT_RAMP = 0.1
+
+
+def membership(coords: np.ndarray, epsilon: float) -> np.ndarray:
+    """The share of each target's mass that counts for a zone, from its barycentric coordinates
+    ``(P, n+1)`` there: ``(P,)`` in [0, 1], nothing at or within ``epsilon`` of a face, all of it
+    from ``epsilon + COUNT_RAMP`` in, linear between.
+
+    A zone's centroid is then continuous in its vertices: a target crossing a face as the
+    in-neighbours move brings its mass in gradually, so a follower does not jump between a
+    target's point and a regenerated centroid metres away as its zone sweeps past the target.
+    """
+    low = max(float(epsilon), STRICT_MIN)
+    return np.clip((np.asarray(coords).min(axis=-1) - low) / COUNT_RAMP, 0.0, 1.0)
+
+
 def counted(coords: np.ndarray, epsilon: float) -> np.ndarray:
-    """Which targets count for a zone, from their barycentric coordinates ``(P, n+1)`` there:
-    those whose every coordinate is at least ``epsilon`` (and above zero), ``(P,)`` bool.
+    """Which targets count for a zone at all, from their barycentric coordinates ``(P, n+1)``
+    there: those whose every coordinate exceeds ``epsilon`` (and zero), ``(P,)`` bool; the
+    targets with a positive :func:`membership`.
 
     So a target on a zone's face, on its vertex (a parent's point that was a single target) or
     within ``epsilon`` of a face counts for no zone: two zones never share a target, a zone's
@@ -194,7 +213,7 @@ def counted(coords: np.ndarray, epsilon: float) -> np.ndarray:
     set), and no follower plans on its in-neighbour's point. The planner, the dry run, the
     bridges and the world sensor all use this rule.
     """
-    return np.asarray(coords).min(axis=-1) >= max(float(epsilon), STRICT_MIN)
+    return np.asarray(coords).min(axis=-1) > max(float(epsilon), STRICT_MIN)
 
 
 def barycentric_in(points: np.ndarray, simplex: np.ndarray) -> np.ndarray:

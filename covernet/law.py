@@ -2,9 +2,10 @@
 
 For one follower (:class:`FollowerLaw`, what a bridge runs, OSQP warm-started) and for a whole
 fleet at once (:class:`FleetLaw`, batched numpy, what the dry run runs). Both go: zone = simplex
-of the in-neighbours' actual positions -> the targets that count for it
-(:func:`covernet.geometry.counted`) -> their mass centroid (the regenerated targets' when none
-counts) -> weights by the QP -> setpoint ``sum_j w_j r_j``; with a clearance, a setpoint too near
+of the in-neighbours' actual positions -> the targets that count for it, each with its share
+(:func:`covernet.geometry.membership`) -> their mass centroid, with the regenerated targets'
+making up a zone's shortfall of one target's worth
+(:func:`covernet.zones.blend_regeneration`) -> weights by the QP -> setpoint ``sum_j w_j r_j``; with a clearance, a setpoint too near
 an agent ranked before the follower is replaced by its placement (:mod:`covernet.placement`),
 exactly as the planner places it. A degenerate zone (coincident or collinear neighbours, as at
 take-off from a grid) keeps the follower's last weights (equal weights before the first
@@ -22,7 +23,7 @@ from covernet import geometry, placement
 from covernet.network import Network
 from covernet.regeneration import Regenerator
 from covernet.weights import WeightQP, closed_form_single, closed_form_weights
-from covernet.zones import TargetIndex
+from covernet.zones import TargetIndex, blend_regeneration, centroid_weight
 
 STATE_OK = 0
 STATE_REGENERATED = 1
@@ -43,7 +44,7 @@ class Decision:
     Attributes:
         weights: ``(n+1,)`` in in-neighbour order.
         setpoint: ``(3,)`` map frame, metres.
-        zone_count: observed targets inside the zone (0 when regenerated or degenerate).
+        zone_count: observed targets that count for the zone (0 when regenerated or degenerate).
         state: one of the ``STATE_*`` codes.
         centroid: ``(n,)`` the centroid the weights were fitted to (NaN if none).
         solver_ok: False when OSQP failed or disagreed with the closed form, which then stood in.
@@ -58,6 +59,9 @@ class Decision:
     centroid: np.ndarray
     solver_ok: bool = True
     placement: int = placement.PLACED_CLEAR
+    #: the counted targets' worth (their :func:`covernet.geometry.membership` shares' sum): under
+    #: 1 the regeneration makes up the rest, so the follower needs it
+    share: float = 0.0
 
 
 class FollowerLaw:
@@ -107,6 +111,7 @@ class FollowerLaw:
         regenerator: Regenerator | None = None,
         own_position: np.ndarray | None = None,
         earlier_xy: np.ndarray | None = None,
+        regenerated: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Decision:
         """Decide the setpoint.
 
@@ -116,12 +121,16 @@ class FollowerLaw:
             points: ``(K, n)`` observed targets (zone-test coordinates); those outside the
                 zone are ignored, so a sensor may answer a larger region.
             intensity: ``(K,)``.
-            regenerator: regenerates the zone's targets when none is inside; without one an
-                empty zone keeps the last weights.
+            regenerator: regenerates the zone's targets where they come to under one target's
+                worth (the dry run's; a bridge passes ``regenerated`` instead).
             own_position: ``(3,)`` the follower's position, held when a neighbour's position is
                 not finite (without it the last setpoint is held).
             earlier_xy: ``(M, 2)`` the agents ranked before this follower that it knows of (its
                 in-neighbours and what its proximity sensor reports), for the placement.
+            regenerated: the sensor's regenerated targets of this zone, ``(L, n)`` points and
+                ``(L,)`` intensities, for when no ``regenerator`` is given. Without either a zone
+                that counts nothing keeps the last weights (``STATE_EMPTY``), and one that counts
+                under one target's worth uses what it counts.
         """
         neighbours = np.asarray(neighbours, dtype=float)
         zone = neighbours[:, : self.dim]
@@ -139,20 +148,34 @@ class FollowerLaw:
         origin, inverse = frame
         pts = np.asarray(points, dtype=float).reshape(-1, self.dim)
         tail = (pts - origin) @ inverse.T
-        inside = geometry.counted(np.column_stack([1.0 - tail.sum(axis=1), tail]), self.epsilon)
+        share = geometry.membership(np.column_stack([1.0 - tail.sum(axis=1), tail]), self.epsilon)
+        inside = share > 0.0
         count = int(np.count_nonzero(inside))
+        worth = float(share[inside].sum())
+        centroid = nan
+        weight = 0.0
         if count:
-            t = np.asarray(intensity, dtype=float)[inside]
-            denom = t.sum() if self.normalization == "weighted" else float(count)
-            centroid = t @ pts[inside] / denom
-            state = STATE_OK
-        elif regenerator is not None:
-            centroid = regenerator.centroids(zone[None])[0]
-            state = STATE_REGENERATED
-        else:
-            return self._remember(
-                Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_EMPTY, nan)
-            )
+            t = np.asarray(intensity, dtype=float)[inside] * share[inside]
+            weight = float(centroid_weight(np.array([t.sum()]), np.array([worth]), self.normalization)[0])
+            centroid = t @ pts[inside] / weight
+        state = STATE_OK
+        if worth < 1.0:
+            regen = None
+            if regenerator is not None:
+                regen = regenerator.centroids(zone[None])[0]
+            elif regenerated is not None and len(regenerated[1]):
+                r_pts = np.asarray(regenerated[0], dtype=float).reshape(-1, self.dim)
+                r_int = np.asarray(regenerated[1], dtype=float)
+                regen = r_int @ r_pts / r_int.sum()
+            if regen is not None:
+                centroid = blend_regeneration(
+                    centroid[None], np.array([weight]), np.array([worth]), regen[None]
+                )[0]
+                state = STATE_OK if count else STATE_REGENERATED
+            elif not count:
+                return self._remember(
+                    Decision(self.weights.copy(), self.weights @ neighbours, 0, STATE_EMPTY, nan)
+                )
         solver_ok = True
         origin, inverse = frame
         tail = inverse @ (centroid - origin)
@@ -177,7 +200,9 @@ class FollowerLaw:
                 w = np.clip(np.concatenate([[1.0 - tail.sum()], tail]), self.epsilon, None)
                 w /= w.sum()
         self.weights = w
-        return self._remember(Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok, placed))
+        return self._remember(
+            Decision(w.copy(), w @ neighbours, count, state, centroid, solver_ok, placed, worth)
+        )
 
     def _remember(self, decision: Decision) -> Decision:
         self.setpoint = decision.setpoint.copy()
@@ -246,12 +271,16 @@ class FleetLaw:
         zones = nbr[..., :dim]
         frames = geometry.simplex_frames(zones)
         ok = frames[2]
-        centroid, count, _ = self.index.centroids(zones, frames, self.normalization, self.epsilon)
+        centroid, count, mass, share = self.index.centroids(zones, frames, self.normalization, self.epsilon)
         state = np.full(len(zones), STATE_OK, dtype=np.int8)
+        short = ok & (share < 1.0)
+        if short.any():
+            regen = np.full_like(centroid, np.nan)
+            regen[short] = self.regenerator.centroids(zones[short])
+            weight = centroid_weight(mass, share, self.normalization)
+            centroid[short] = blend_regeneration(centroid, weight, share, regen)[short]
         empty = ok & (count == 0)
-        if empty.any():
-            centroid[empty] = self.regenerator.centroids(zones[empty])
-            state[empty] = STATE_REGENERATED
+        state[empty] = STATE_REGENERATED
         state[~ok] = STATE_DEGENERATE
         if ok.any():
             sub = tuple(part[ok] for part in frames)

@@ -19,7 +19,7 @@ from covernet.placement import Clearance
 from covernet.regeneration import Regenerator
 from covernet.targets import Targets
 from covernet.weights import closed_form_weights
-from covernet.zones import TargetIndex, planar
+from covernet.zones import TargetIndex, blend_regeneration, centroid_weight, planar
 
 NORMALIZATIONS = ("weighted", "count")
 
@@ -55,6 +55,9 @@ class Plan:
             when none was within the sensor's range).
         nearest_m: ``(N_F,)`` its distance, metres (inf: none).
         clearance: what the plan kept clear of, or None.
+        zone_shares: ``(N_F,)`` the counted targets' worth in each zone (their
+            :func:`geometry.membership` shares' sum); under 1 the zone's regeneration made up the
+            rest of its centroid (0: wholly regenerated).
     """
 
     network: Network
@@ -69,6 +72,7 @@ class Plan:
     nearest_agent: np.ndarray | None = None
     nearest_m: np.ndarray | None = None
     clearance: Clearance | None = None
+    zone_shares: np.ndarray | None = None
 
     def position(self, agent_id: int) -> np.ndarray:
         """``(3,)`` desired position of one agent."""
@@ -94,6 +98,15 @@ class Plan:
             return ""
         boundary = 0 if self.boundary_counts is None else int(self.boundary_counts[row])
         return f"{REASON_BOUNDARY} ({boundary} there)" if boundary else REASON_EMPTY
+
+    def partly_regenerated(self) -> np.ndarray:
+        """Follower rows whose zone counts some targets but under one target's worth (its
+        regeneration made up the rest of the centroid)."""
+        if self.zone_shares is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(
+            (self.zone_state == ZONE_OK) & (self.zone_shares < 1.0) & (self.zone_counts > 0)
+        )
 
 
 #: A desired position whose barycentric coordinates all exceed this is strictly inside its zone,
@@ -121,8 +134,9 @@ def plan(
         sigma_m, resolution: of the regeneration for a zone that counts no target.
         index: a prebuilt :class:`TargetIndex` over the planar targets, to share with a caller.
         epsilon: the weights' lower bound: a target counts for a zone only where its barycentric
-            coordinates there are all at least this (:func:`geometry.counted`), and every
-            desired weight is at least this.
+            coordinates there all exceed this, with the share :func:`geometry.membership` gives
+            it, and every desired weight is at least this. A zone whose shares come to under
+            one target's worth blends in its regeneration (:func:`zones.blend_regeneration`).
         clearance: keep every follower clear of the agents ranked before it
             (:mod:`covernet.placement`; n = 2 only); None plans Algorithm 1 alone.
 
@@ -157,6 +171,7 @@ def plan(
     placed = np.full(n_f, placement.PLACED_CLEAR, dtype=np.int8)
     nearest = np.zeros(n_f, dtype=np.int64)
     nearest_m = np.full(n_f, np.inf)
+    shares = np.zeros(n_f)
     clear = clearance if clearance is not None and dim == 2 else None
 
     def zones_of(rows: np.ndarray) -> np.ndarray:
@@ -170,22 +185,27 @@ def plan(
     for layer in range(1, network.n_layers + 1):
         z = len(rows)
         ok = frames[2]
-        mine = geometry.counted(coords, epsilon)
-        o_c, t_c = owner[mine], tidx[mine]
-        t = inten[t_c]
+        share = geometry.membership(coords, epsilon)
+        mine = share > 0.0
+        o_c, t_c, s_c = owner[mine], tidx[mine], share[mine]
+        t = inten[t_c] * s_c
         mass = np.bincount(o_c, weights=t, minlength=z)
         count = np.bincount(o_c, minlength=z)
+        worth = np.bincount(o_c, weights=s_c, minlength=z)
         closed = np.bincount(owner, minlength=z)
         moment = np.column_stack([np.bincount(o_c, weights=t * pts[t_c, a], minlength=z) for a in range(dim)])
-        denom = mass if normalization == "weighted" else count.astype(float)
+        denom = centroid_weight(mass, worth, normalization)
         centroid = np.full((z, dim), np.nan)
         has = count > 0
         centroid[has] = moment[has] / denom[has, None]
         empty = ~has & ok
-        if empty.any():
+        short = ok & (worth < 1.0)
+        if short.any():
             if regen is None:
                 regen = Regenerator(pts, inten, sigma_m, resolution)
-            centroid[empty] = regen.centroids(nbr_pos[empty][..., :dim])
+            regenerated = np.full_like(centroid, np.nan)
+            regenerated[short] = regen.centroids(nbr_pos[short][..., :dim])
+            centroid[short] = blend_regeneration(centroid, denom, worth, regenerated)[short]
         w = np.full((z, k), 1.0 / k)
         if ok.any():
             # the count form's point may lie outside the zone: the weight QP's projection
@@ -213,6 +233,7 @@ def plan(
         desired[first + rows - 1] = position
         weights[rows] = w
         counts[rows] = np.where(ok, count, 0)
+        shares[rows] = np.where(ok, worth, 0.0)
         on_boundary[rows] = np.where(ok, closed - count, 0)
         state[rows[empty]] = ZONE_REGENERATED
         state[rows[~ok]] = ZONE_DEGENERATE
@@ -267,6 +288,7 @@ def plan(
         nearest,
         nearest_m,
         clear,
+        shares,
     )
 
 
@@ -319,14 +341,20 @@ def _keep_clear(
 
 
 def plan_direct(
-    network: Network, targets: Targets, normalization: str = "weighted", epsilon: float = 1e-3
+    network: Network,
+    targets: Targets,
+    normalization: str = "weighted",
+    epsilon: float = 1e-3,
+    sigma_m: float = 2.0,
+    resolution: int = 6,
 ) -> Plan:
-    """Algorithm 1 written plainly, one follower at a time, for tests (no regeneration, no
-    clearance): a target counts for a zone where its barycentric coordinates are all at least
-    ``epsilon``, and a point outside the weights' bounds (the count form) is projected onto them.
+    """Algorithm 1 written plainly, one follower at a time, for tests (no clearance): each
+    target counts for a zone with its :func:`geometry.membership` share, a zone short of one
+    target's worth takes the rest from its regeneration's centroid, and a point outside the
+    weights' bounds (the count form) is projected onto them.
 
     Raises:
-        ValueError: if a desired zone counts no target.
+        ValueError: if a desired zone counts no target at all.
     """
     dim = network.dim
     pts = planar(targets.positions, dim)
@@ -336,19 +364,28 @@ def plan_direct(
     n_f = len(network.in_neighbours)
     weights = np.zeros((n_f, dim + 1))
     counts = np.zeros(n_f, dtype=np.int64)
+    shares = np.zeros(n_f)
+    regen = Regenerator(pts, t, sigma_m, resolution)
     for row, nbrs in enumerate(network.in_neighbours):
         verts = desired[nbrs - 1]
         coords = geometry.barycentric_in(pts, verts[:, :dim])
-        inside = geometry.counted(coords, epsilon)
+        share = geometry.membership(coords, epsilon)
+        inside = share > 0.0
         if not inside.any():
             raise ValueError(f"agent {network.first_follower + row}: empty zone")
-        denom = t[inside].sum() if normalization == "weighted" else inside.sum()
-        p = (t[inside, None] * pts[inside]).sum(0) / denom
+        mass = t * share
+        worth = share.sum()
+        denom = mass.sum() if normalization == "weighted" else worth
+        p = (mass[:, None] * pts).sum(0) / denom
+        if worth < 1.0:
+            rest = 1.0 - worth
+            p = (p * denom + rest * regen.centroids(verts[None, :, :dim])[0]) / (denom + rest)
         w = geometry.barycentric_in(p[None], verts[:, :dim])[0]
         if w.min() < epsilon:
             w = closed_form_weights(verts[None, :, :dim], p[None], epsilon)[0]
         desired[network.first_follower + row - 1] = w @ verts
         weights[row] = w
         counts[row] = inside.sum()
+        shares[row] = worth
     state = np.full(n_f, ZONE_OK, dtype=object)
-    return Plan(network, desired, weights, counts, state, normalization)
+    return Plan(network, desired, weights, counts, state, normalization, zone_shares=shares)

@@ -254,31 +254,43 @@ class TargetIndex:
         ok: np.ndarray,
         normalization: str,
         tol: float = geometry.INSIDE_TOL,
+        epsilon: float | None = None,
     ) -> tuple:
         """Zone sums through the grid, a chunk at a time, never holding every hit (a target
-        counts where its coordinates are all >= ``-tol``)."""
+        counts where its coordinates are all >= ``-tol``, with its :func:`geometry.membership`
+        share when ``epsilon`` is given)."""
         z, _, n = simplices.shape
         mass = np.zeros(z)
         count = np.zeros(z, dtype=np.int64)
+        shares = np.zeros(z)
         moment = np.zeros((z, n))
         for owner, idx in self._candidates(simplices, ok):
             pts = self.sorted_points[idx]
             keep = np.ones(len(idx), dtype=bool)
             total = np.zeros(len(idx))
+            lowest = np.full(len(idx), np.inf)
             for i in range(n):
                 coord = inverse[owner, i, 0] * (pts[:, 0] - origin[owner, 0])
                 for j in range(1, n):
                     coord += inverse[owner, i, j] * (pts[:, j] - origin[owner, j])
                 keep &= coord >= -tol
                 total += coord
+                np.minimum(lowest, coord, out=lowest)
             keep &= total <= 1.0 + tol
+            if epsilon is None:
+                share = np.ones(int(keep.sum()))
+            else:
+                share = geometry.membership(np.minimum(lowest, 1.0 - total)[keep, None], epsilon)
+                keep[keep] = share > 0.0
+                share = share[share > 0.0]
             o = owner[keep]
-            t = self.sorted_intensity[idx[keep]]
+            t = self.sorted_intensity[idx[keep]] * share
             mass += np.bincount(o, weights=t, minlength=z)
             count += np.bincount(o, minlength=z)
+            shares += np.bincount(o, weights=share, minlength=z)
             for axis in range(n):
                 moment[:, axis] += np.bincount(o, weights=t * pts[keep, axis], minlength=z)
-        return _centroid(moment, mass, count, normalization)
+        return _centroid(moment, mass, count, shares, normalization)
 
     def zone_mass(self, hits: ZoneHits, n_zones: int, normalization: str = "weighted") -> tuple:
         """Mass centroids of the targets in each zone, from :meth:`query`'s hits.
@@ -290,8 +302,9 @@ class TargetIndex:
                 the number of targets (the paper's Eq. for ``p_i``).
 
         Returns:
-            ``centroid`` ``(Z, n)`` (NaN where the zone holds no target), ``count`` ``(Z,)`` int
-            and ``mass`` ``(Z,)`` the sum of intensities.
+            ``centroid`` ``(Z, n)`` (NaN where the zone holds no target), ``count`` ``(Z,)`` int,
+            ``mass`` ``(Z,)`` the sum of intensities and ``share`` ``(Z,)`` the targets' worth
+            (here the count).
         """
         n = self.dim
         t = self.intensity[hits.index]
@@ -301,7 +314,7 @@ class TargetIndex:
         pts = self.points[hits.index]
         for axis in range(n):
             moment[:, axis] = np.bincount(hits.owner, weights=t * pts[:, axis], minlength=n_zones)
-        return _centroid(moment, mass, count, normalization)
+        return _centroid(moment, mass, count, count.astype(float), normalization)
 
     def centroids(
         self,
@@ -313,8 +326,14 @@ class TargetIndex:
         """Mass centroids of the targets in each zone (see :meth:`zone_mass`).
 
         Args:
-            epsilon: count only the targets whose barycentric coordinates are all at least
-                this (:func:`geometry.counted`); None counts the closed zone.
+            epsilon: count each target with its :func:`geometry.membership` share (nothing
+                within this of a face); None counts the closed zone, every target whole.
+
+        Returns:
+            ``centroid`` ``(Z, n)`` of the counted mass (NaN where nothing counts), ``count``
+            ``(Z,)`` the targets that count at all, ``mass`` ``(Z,)`` their share-weighted
+            intensity and ``share`` ``(Z,)`` their shares' sum (the zone's targets' worth; a
+            zone under 1 blends in its regeneration, :func:`blend_regeneration`).
 
         Small problems (zones x targets under ``DENSE_LIMIT``) test every target against every
         zone with two matrix products; larger ones go through the grid (:meth:`query`).
@@ -325,13 +344,19 @@ class TargetIndex:
         origin, inverse, ok = frames
         tol = geometry.INSIDE_TOL if epsilon is None else -max(float(epsilon), geometry.STRICT_MIN)
         if z * len(self.points) > DENSE_LIMIT:
-            return self._sparse_sums(simplices, origin, inverse, ok, normalization, tol)
-        mask, _ = self._dense(origin, inverse, ok, tol)
-        weighted = mask * self.intensity[None, :]
+            return self._sparse_sums(simplices, origin, inverse, ok, normalization, tol, epsilon)
+        mask, coords = self._dense(origin, inverse, ok, tol)
+        if epsilon is None:
+            share = mask.astype(float)
+        else:
+            lowest = np.minimum(coords.min(axis=0), 1.0 - coords.sum(axis=0))
+            share = np.where(mask, geometry.membership(lowest[..., None], epsilon), 0.0)
+            mask = share > 0.0
+        weighted = share * self.intensity[None, :]
         mass = weighted.sum(axis=1)
         count = np.count_nonzero(mask, axis=1)
         moment = weighted @ self.points
-        return _centroid(moment, mass, count, normalization)
+        return _centroid(moment, mass, count, share.sum(axis=1), normalization)
 
 
 #: Candidates one pass of :meth:`TargetIndex.query` tests at a time (bounds its memory).
@@ -347,12 +372,49 @@ STRIP_MIN_TARGETS = 1000
 DENSE_LIMIT = 200_000
 
 
-def _centroid(moment: np.ndarray, mass: np.ndarray, count: np.ndarray, normalization: str) -> tuple:
-    denom = mass if normalization == "weighted" else count.astype(float)
+def _centroid(
+    moment: np.ndarray, mass: np.ndarray, count: np.ndarray, share: np.ndarray, normalization: str
+) -> tuple:
+    denom = mass if normalization == "weighted" else share
     with np.errstate(invalid="ignore", divide="ignore"):
         centroid = moment / denom[:, None]
     centroid[count == 0] = np.nan
-    return centroid, count, mass
+    return centroid, count, mass, share
+
+
+def centroid_weight(mass: np.ndarray, share: np.ndarray, normalization: str) -> np.ndarray:
+    """The denominator of each zone's centroid ``(Z,)``: its counted mass (the weighted form)
+    or its targets' worth (the count form)."""
+    return mass if normalization == "weighted" else share
+
+
+def blend_regeneration(
+    centroid: np.ndarray, weight: np.ndarray, share: np.ndarray, regenerated: np.ndarray
+) -> np.ndarray:
+    """Zone centroids with the regeneration making up what a zone lacks of one target's worth.
+
+    ``(sum s T d + (1 - S) c_r) / (W + 1 - S)`` where the shares ``s`` sum to ``S < 1``: a zone
+    that counts nothing is its regenerated centroid ``c_r``, one that counts at least a whole
+    target is left as it is, and between the two the centroid moves continuously (a hard switch
+    between a lone target's point and ``c_r`` kept followers waiting on their in-neighbours).
+
+    Args:
+        centroid: ``(Z, n)`` of the counted mass (NaN where nothing counts).
+        weight: ``(Z,)`` its denominator (:func:`centroid_weight`).
+        share: ``(Z,)`` the shares' sum ``S``.
+        regenerated: ``(Z, n)`` the regenerated centroids (used only where ``S < 1``).
+
+    Returns:
+        ``(Z, n)``.
+    """
+    out = np.array(centroid, dtype=float)
+    part = share < 1.0
+    if part.any():
+        rest = 1.0 - share[part]
+        w = weight[part]
+        moment = np.where(np.isfinite(out[part]), out[part] * w[:, None], 0.0)
+        out[part] = (moment + rest[:, None] * regenerated[part]) / (w + rest)[:, None]
+    return out
 
 
 def planar(points: np.ndarray, dim: int) -> np.ndarray:

@@ -114,15 +114,19 @@ class ZoneQuery:
     Attributes:
         zone: ``(n+1, n)`` vertices, map frame, metres.
         margin_m: how far to widen the zone, metres (>= 0).
+        regenerate: answer the zone's regenerated targets, whatever it holds (a follower whose
+            zone counts under one target's worth blends them in); the margin is then unused.
     """
 
     zone: np.ndarray
     margin_m: float = 0.0
+    regenerate: bool = False
 
     def encode(self) -> bytes:
-        return json.dumps(
-            {"zone": np.asarray(self.zone, float).tolist(), "margin_m": float(self.margin_m)}
-        ).encode()
+        doc = {"zone": np.asarray(self.zone, float).tolist(), "margin_m": float(self.margin_m)}
+        if self.regenerate:
+            doc["regenerate"] = True
+        return json.dumps(doc).encode()
 
     @staticmethod
     def decode(payload: bytes) -> ZoneQuery:
@@ -137,7 +141,10 @@ class ZoneQuery:
         margin = _number(doc, "margin_m", 0.0)
         if margin < 0:
             raise CodecError("margin_m: must be >= 0")
-        return ZoneQuery(zone, margin)
+        regenerate = doc.get("regenerate", False)
+        if not isinstance(regenerate, bool):
+            raise CodecError("regenerate: must be true or false")
+        return ZoneQuery(zone, margin, regenerate)
 
     def widened(self) -> np.ndarray:
         """The region a sensor answers: the zone with every face moved ``margin_m`` outwards
@@ -152,7 +159,8 @@ class ZoneTargets:
     Attributes:
         positions: ``(K, 3)`` map frame, metres.
         intensity: ``(K,)`` in (0, 1].
-        regenerated: the zone held no target; these are its regenerated stand-ins.
+        regenerated: these are the zone's regenerated stand-ins (it held no target, or they
+            were asked for).
     """
 
     positions: np.ndarray

@@ -346,6 +346,8 @@ def _mission(path: Path, data: Any) -> Mission:
     if not low_hz <= rate <= high_hz:
         t.fail("setpoint_rate_hz", f"must lie in {low_hz:g}..{high_hz:g} Hz (got {rate:g})")
     sigma = t.positive("regeneration_sigma_m", 2.0)
+    if not 1e-3 <= sigma <= geometry.MAX_COORD_M:
+        t.fail("regeneration_sigma_m", f"must lie in 0.001..{geometry.MAX_COORD_M:g} m (got {sigma:g})")
     resolution = t.get("regeneration_resolution", 6, "int")
     if not 1 <= resolution <= 40:
         t.fail("regeneration_resolution", f"must lie in 1..40 (got {resolution})")

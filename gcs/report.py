@@ -82,6 +82,7 @@ def agents_section(plan: Plan) -> list[dict[str, Any]]:
     regenerated) and its placement (``clear``, or ``pushed`` / ``blocked`` with Algorithm 1's own
     point and the agent ranked before it that it kept clear of)."""
     net = plan.network
+    partial = {int(r): reason for r, reason in _partial_reasons(plan)}
     out = []
     for agent in range(1, net.n_agents + 1):
         role = net.role(agent)
@@ -102,8 +103,12 @@ def agents_section(plan: Plan) -> list[dict[str, Any]]:
                 int(plan.boundary_counts[row]) if plan.boundary_counts is not None else 0
             )
             entry["zone_state"] = str(plan.zone_state[row])
+            if plan.zone_shares is not None:
+                entry["zone_share"] = _round(float(plan.zone_shares[row]))
             if plan.zone_state[row] == "regenerated":
                 entry["zone_reason"] = plan.regeneration_reason(row)
+            elif row in partial:
+                entry["zone_reason"] = partial[row]
             code = int(plan.placement[row]) if plan.placement is not None else placement.PLACED_CLEAR
             entry["placement"] = placement.PLACEMENT_NAMES[code]
             if code != placement.PLACED_CLEAR:
@@ -113,6 +118,21 @@ def agents_section(plan: Plan) -> list[dict[str, Any]]:
                 entry["clear_of"] = int(plan.nearest_agent[row])
                 entry["clear_of_m"] = _round(float(plan.nearest_m[row]))
         out.append(entry)
+    return out
+
+
+def _partial_reasons(plan: Plan) -> list[tuple[int, str]]:
+    """``(row, reason)`` for each zone that counts under one target's worth."""
+    out = []
+    for row in plan.partly_regenerated():
+        share = float(plan.zone_shares[row])
+        out.append(
+            (
+                int(row),
+                f"under one target's worth counts ({share:.2f}, targets near its faces count in part): "
+                f"its regeneration makes up {1.0 - share:.2f}",
+            )
+        )
     return out
 
 
@@ -151,6 +171,10 @@ def plan_section(
         "regenerated": [
             {"agent": int(ids[r]), "reason": plan.regeneration_reason(r)}
             for r in np.flatnonzero(state == "regenerated")
+        ],
+        "partly_regenerated": [
+            {"agent": int(ids[r]), "share": _round(float(plan.zone_shares[r])), "reason": reason}
+            for r, reason in _partial_reasons(plan)
         ],
         "degenerate_zones": [int(i) for i in ids[state == "degenerate"]],
         "locational_cost": _round(
@@ -258,6 +282,12 @@ def plan_notes(doc: dict[str, Any]) -> list[str]:
             f"{reason}: agents {', '.join(str(a) for a in ids)}" for reason, ids in sorted(by_reason.items())
         ]
         notes.append(f"{len(p['regenerated'])} zone(s) regenerated ({'; '.join(parts)})")
+    if p.get("partly_regenerated"):
+        who = ", ".join(str(e["agent"]) for e in p["partly_regenerated"])
+        notes.append(
+            f"{len(p['partly_regenerated'])} zone(s) count under one target's worth and take the rest "
+            f"from their regeneration: agents {who}"
+        )
     return notes
 
 

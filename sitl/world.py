@@ -48,8 +48,8 @@ class World:
 
     def sense(self, query: ZoneQuery) -> ZoneTargets:
         """The targets in a zone (widened by its margin); for a zone that holds none (or, asked
-        for the zone itself, counts none: only targets on its boundary), the regenerated
-        targets of the zone itself, flagged as such.
+        for the zone itself, counts none: only targets on its boundary), or when the query asks
+        for them, the regenerated targets of the zone itself, flagged as such.
 
         Raises:
             CodecError: a zone of the wrong dimension.
@@ -59,6 +59,8 @@ class World:
             raise CodecError(
                 f"zone: this world's zones have {self.dim + 1} vertices of {self.dim} coordinates"
             )
+        if query.regenerate:
+            return self._regenerated(zone)
         wide = query.widened()
         hits = self.index.query(wide[None])
         # asked for the zone itself (its follower found none inside): targets only on its
@@ -69,6 +71,10 @@ class World:
         if counts:
             idx = np.sort(hits.index)
             return ZoneTargets(self.targets.positions[idx], self.targets.intensity[idx], False)
+        return self._regenerated(zone)
+
+    def _regenerated(self, zone: np.ndarray) -> ZoneTargets:
+        """The zone's regenerated targets (none for a flat zone)."""
         if geometry.degenerate(zone[None])[0]:
             return ZoneTargets(np.zeros((0, 3)), np.zeros(0), False)
         pts, inten = self.regenerator.samples(zone)

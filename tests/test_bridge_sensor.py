@@ -50,15 +50,43 @@ def test_a_regenerated_answer_is_carried_onto_a_zone_that_moved(follower: Bridge
     _neighbours_at(follower, TRIANGLE + 0.3, WALL + 0.05)
     setpoint, query = follower.decide(WALL + 0.05)
     assert query is None
-    assert follower.zone_state == "regenerated" and follower.zone_count == 3
+    assert follower.zone_state == "regenerated" and follower.zone_count == 0  # no real target
     assert np.allclose(setpoint[:2], [2.3, 2.3], atol=1e-6)  # the carried stand-ins' centroid
     # a vertex moves farther than the sensor margin: it asks for this zone exactly, and decides
     # on the carried stand-ins meanwhile
     moved = TRIANGLE + np.array([[0.0, 0.0], [follower.mission.sensor_margin_m + 0.5, 0.0], [0.0, 0.0]])
     _neighbours_at(follower, moved, WALL + 0.1)
     setpoint, query = follower.decide(WALL + 0.1)
-    assert query is not None and query.margin_m == 0 and np.allclose(query.zone, moved)
+    assert query is not None and query.regenerate and np.allclose(query.zone, moved)
     assert follower.zone_state == "regenerated"
+
+
+def test_a_zone_short_of_one_target_blends_in_its_regeneration(follower: Bridge) -> None:
+    _neighbours_at(follower, TRIANGLE, WALL)
+    _, query = follower.decide(WALL)
+    # one target 0.051 (barycentric) inside a face: it counts for half its mass
+    lone = np.array([[5.0, 0.51, 0.0]])
+    follower.on_sensor(query, ZoneTargets(lone, np.ones(1)))
+    setpoint, query = follower.decide(WALL + 0.01)
+    assert follower.zone_state == "ok" and follower.zone_count == 1
+    # until the regeneration comes it flies to what it counts, and asks for this zone's
+    assert np.allclose(setpoint[:2], lone[0, :2], atol=1e-6)
+    assert query is not None and query.regenerate and np.allclose(query.zone, TRIANGLE)
+    assert ZoneQuery.decode(query.encode()).regenerate  # on the wire too
+    stand_in = np.array([[2.0, 2.0, 0.0]])
+    follower.on_sensor(query, ZoneTargets(stand_in, np.ones(1), regenerated=True))
+    _neighbours_at(follower, TRIANGLE, WALL + 0.02)
+    setpoint, query = follower.decide(WALL + 0.02)
+    expect = 0.5 * lone[0, :2] + 0.5 * stand_in[0, :2]
+    assert query is None and follower.zone_state == "ok"
+    assert np.allclose(setpoint[:2], expect, atol=1e-6)
+    # the zone moves past the tolerance: the regeneration serves while young, then it asks again
+    _neighbours_at(follower, TRIANGLE + 0.1, WALL + 0.03)
+    assert follower.decide(WALL + 0.03)[1] is None
+    follower.sim_time_s += 0.6
+    _neighbours_at(follower, TRIANGLE + 0.2, WALL + 0.04)
+    query = follower.decide(WALL + 0.04)[1]
+    assert query is not None and query.regenerate
 
 
 def test_a_zone_with_targets_only_in_the_margin_asks_for_its_regeneration(follower: Bridge) -> None:
@@ -69,7 +97,7 @@ def test_a_zone_with_targets_only_in_the_margin_asks_for_its_regeneration(follow
     _neighbours_at(follower, TRIANGLE + 0.1, WALL + 0.05)
     _, query = follower.decide(WALL + 0.05)
     assert follower.zone_state == "empty"  # nothing inside yet: it keeps its weights
-    assert query is not None and query.margin_m == 0
+    assert query is not None and query.regenerate
     follower.on_sensor(query, ZoneTargets(np.array([[3.0, 3.0, 0.0]]), np.ones(1), regenerated=True))
     _neighbours_at(follower, TRIANGLE + 0.2, WALL + 0.1)
     setpoint, query = follower.decide(WALL + 0.1)

@@ -176,8 +176,10 @@ def test_target_index_query_matches_brute_force(seed: int, dim: int, n_zones: in
         np.testing.assert_allclose(c @ simp[o], pts[h], atol=1e-8)
         assert c.sum() == pytest.approx(1.0)
     # centroids: dense path, grid path (through zone_mass) and the brute force agree
-    cen, count, mass = index.centroids(simp)
-    cen_g, count_g, mass_g = index.zone_mass(hits, len(simp))
+    cen, count, mass, share = index.centroids(simp)
+    cen_g, count_g, mass_g, share_g = index.zone_mass(hits, len(simp))
+    np.testing.assert_array_equal(share, count)
+    np.testing.assert_array_equal(share_g, count)
     np.testing.assert_array_equal(count, count_g)
     np.testing.assert_allclose(mass, mass_g, rtol=1e-12)
     for z in range(len(simp)):
@@ -197,11 +199,27 @@ def test_centroids_grid_path_matches_dense(monkeypatch: pytest.MonkeyPatch) -> N
     inten = rng.uniform(0.1, 1.0, 3000)
     simp = _random_simplices(rng, 120, 2, scale=15)
     index = TargetIndex(pts, inten)
+    monkeypatch.setattr(zones, "DENSE_LIMIT", 10**9)  # force every target against every zone
     dense = index.centroids(simp)
     monkeypatch.setattr(zones, "DENSE_LIMIT", 0)  # force the grid
     grid = index.centroids(simp)
     for a, b in zip(dense, grid, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+    # with the weights' bound, each target with its share: the two paths still agree
+    monkeypatch.setattr(zones, "DENSE_LIMIT", 10**9)
+    dense_e = index.centroids(simp, epsilon=1e-3)
+    monkeypatch.setattr(zones, "DENSE_LIMIT", 0)
+    grid_e = index.centroids(simp, epsilon=1e-3)
+    for a, b in zip(dense_e, grid_e, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+    assert ((dense_e[3] > 0) & (dense_e[3] < dense_e[1])).any()  # some targets count in part
+    frames = geometry.simplex_frames(simp)
+    for z in np.flatnonzero(frames[2])[:20]:
+        lam = geometry.barycentric_in(pts, simp[z])
+        s = geometry.membership(lam, 1e-3)
+        assert dense_e[3][z] == pytest.approx(s.sum())
+        if s.sum() > 0:
+            np.testing.assert_allclose(dense_e[0][z], (s * inten) @ pts / (s * inten).sum(), atol=1e-9)
     counts = index.centroids(simp, normalization="count")
     has = dense[1] > 0
     np.testing.assert_allclose(counts[0][has], dense[0][has] * (dense[2][has] / dense[1][has])[:, None])
@@ -220,7 +238,7 @@ def test_regular_hexagon_barycentre() -> None:
     # the centroid of six unit masses at a hexagon's vertices, seen from a big enclosing triangle
     hexagon = np.array([[math.cos(a), math.sin(a)] for a in np.linspace(0, 2 * math.pi, 7)[:-1]])
     tri = np.array([[[-5.0, -5.0], [5.0, -5.0], [0.0, 5.0]]])
-    cen, count, mass = TargetIndex(hexagon + np.array([0.3, -0.2]), np.ones(6)).centroids(tri)
+    cen, count, mass, _ = TargetIndex(hexagon + np.array([0.3, -0.2]), np.ones(6)).centroids(tri)
     assert count.tolist() == [6]
     assert mass.tolist() == [6.0]
     np.testing.assert_allclose(cen[0], [0.3, -0.2], atol=1e-12)

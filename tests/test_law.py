@@ -56,11 +56,15 @@ def test_decision_in_a_good_zone(solver: str) -> None:
     law = FollowerLaw(2, 1e-3, solver)
     d = law.decide(TRI, np.vstack([pts, outside]), np.concatenate([inten, [1.0, 1.0]]))
     assert d.state == STATE_OK and STATE_NAMES[d.state] == "ok"
-    # the targets that count: those whose every barycentric coordinate is at least epsilon
-    mine = geometry.counted(geometry.barycentric_in(pts, TRI[:, :2]), 1e-3)
+    # the targets that count: those whose every barycentric coordinate exceeds epsilon, each
+    # with its share (ramping in from epsilon)
+    lam = geometry.barycentric_in(pts, TRI[:, :2])
+    mine = geometry.counted(lam, 1e-3)
     assert 40 <= mine.sum() < 50  # a few of these 50 lie within epsilon of a face
     assert d.zone_count == mine.sum()
-    np.testing.assert_allclose(d.centroid, inten[mine] @ pts[mine] / inten[mine].sum())
+    share = np.clip((lam.min(axis=1) - 1e-3) / geometry.COUNT_RAMP, 0.0, 1.0)
+    assert d.share == pytest.approx(share.sum()) and d.share > 1.0
+    np.testing.assert_allclose(d.centroid, (share * inten) @ pts / (share * inten).sum())
     np.testing.assert_allclose(d.weights, geometry.barycentric_in(d.centroid, TRI[:, :2])[0], atol=1e-7)
     np.testing.assert_allclose(d.setpoint, d.weights @ TRI)
     np.testing.assert_allclose(d.setpoint[:2], d.centroid, atol=1e-5)
@@ -123,6 +127,35 @@ def test_empty_zone_without_regenerator_keeps_the_last_weights(solver: str) -> N
         np.testing.assert_array_equal(d.weights, first.weights)
         np.testing.assert_allclose(d.setpoint, first.weights @ moved)
         assert np.isnan(d.centroid).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), extra=st.integers(0, 3), solver=st.sampled_from(["osqp", "closed"]))
+def test_the_centroid_is_continuous_in_the_zone(seed: int, extra: int, solver: str) -> None:
+    """A target on the edge of counting (its smallest coordinate a hair over epsilon) and a few
+    others: moving the zone by a micrometre moves the follower's centroid by no more than a
+    few micrometres, whichever way the target goes (a hard in/out rule jumped by metres between
+    the target's point and the regenerated centroid)."""
+    rng = np.random.default_rng(seed)
+    zone = np.array([[0.0, 0.0], [20.0, 0.0], [0.0, 20.0]]) + rng.uniform(-3, 3, (3, 2))
+    if geometry.frame_of(zone) is None:
+        return
+    lam = rng.dirichlet(np.ones(3))
+    lam[np.argmin(lam)] = 0.0
+    lam = lam / lam.sum() * (1 - 3 * (1e-3 + 1e-9)) + (1e-3 + 1e-9)  # min coordinate eps + 1e-9
+    edge_target = lam @ zone
+    pts = np.vstack([edge_target, _targets_in(rng, np.column_stack([zone, np.zeros(3)]), extra)[0]])
+    inten = rng.uniform(0.2, 1.0, len(pts))
+    world = np.vstack([pts, rng.uniform(-40, 40, (20, 2))])
+    regen = Regenerator(world, np.concatenate([inten, np.ones(20)]))
+    nbr = np.column_stack([zone, np.full(3, 10.0)])
+    base = FollowerLaw(2, 1e-3, solver).decide(nbr, pts, inten, regen)
+    for _ in range(6):
+        moved = nbr.copy()
+        moved[:, :2] += rng.normal(0.0, 1e-6, (3, 2))
+        d = FollowerLaw(2, 1e-3, solver).decide(moved, pts, inten, regen)
+        assert d.state in (STATE_OK, STATE_REGENERATED)
+        assert np.linalg.norm(d.centroid - base.centroid) < 1e-4
 
 
 @pytest.mark.parametrize("solver", ["osqp", "closed"])

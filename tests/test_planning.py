@@ -22,6 +22,7 @@ from covernet.planning import (
     plan,
     plan_direct,
 )
+from covernet.regeneration import Regenerator
 from covernet.targets import Targets, builtin
 from covernet.weights import WeightQP, closed_form_weights
 from covernet.zones import TargetIndex
@@ -363,11 +364,16 @@ def _area(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 
 EPSILON = 1e-3
+RAMP = 0.1
 
 
-def reference_plan(boundary: np.ndarray, core: np.ndarray, layers: int, xy: np.ndarray, t: np.ndarray):
+def reference_plan(
+    boundary: np.ndarray, core: np.ndarray, layers: int, xy: np.ndarray, t: np.ndarray, regen=None
+):
     """Algorithm 1 from DESIGN.md, with its own numbering: returns in-neighbours, positions, weights.
-    A target counts for a zone where its barycentric coordinates are all at least EPSILON."""
+    A target counts for a zone where its barycentric coordinates all exceed EPSILON, its mass
+    ramping in over the next RAMP of them; a zone short of one target's worth (which takes the
+    rest from its regeneration, ``regen(zone (3, 2)) -> (2,)``) raises EmptyZoneError without one."""
     nb = len(boundary)
     pos = {i + 1: np.asarray(boundary[i], float) for i in range(nb)}
     pos[nb + 1] = np.asarray(core, float)
@@ -382,10 +388,15 @@ def reference_plan(boundary: np.ndarray, core: np.ndarray, layers: int, xy: np.n
                 pa, pb, pc = pos[a], pos[b], pos[c]
                 whole = _area(pa, pb, pc)
                 lam = np.stack([_area(xy, pb, pc), _area(pa, xy, pc), _area(pa, pb, xy)], 1) / whole
-                inside = (lam >= EPSILON).all(1)  # strictly inside, by the weights' bound
-                if not inside.any():
+                share = np.clip((lam.min(1) - EPSILON) / RAMP, 0.0, 1.0)
+                worth, mass = share.sum(), (t * share).sum()
+                if worth < 1.0 and regen is None:
                     raise EmptyZoneError
-                p = (t[inside, None] * xy[inside]).sum(0) / t[inside].sum()
+                p = ((t * share)[:, None] * xy).sum(0)
+                if worth < 1.0:
+                    p = p + (1.0 - worth) * regen(np.array([pa, pb, pc]))
+                    mass = mass + 1.0 - worth
+                p = p / mass
                 w = np.linalg.solve(
                     np.array([[pa[0], pb[0], pc[0]], [pa[1], pb[1], pc[1]], [1, 1, 1]]), [*p, 1]
                 )
@@ -436,10 +447,18 @@ def test_plan_matches_independent_reference(
 
 
 def test_reference_on_the_paper_fleet(square57: Network, ellipse_targets: Targets) -> None:
+    xy = ellipse_targets.positions[:, :2]
+    regenerator = Regenerator(xy, ellipse_targets.intensity)
     nbrs, positions, weights = reference_plan(
-        SQUARE, np.zeros(2), 3, ellipse_targets.positions[:, :2], ellipse_targets.intensity
+        SQUARE,
+        np.zeros(2),
+        3,
+        xy,
+        ellipse_targets.intensity,
+        lambda zone: regenerator.centroids(zone[None])[0],
     )
     p = plan(square57, ellipse_targets)
+    assert len(p.partly_regenerated()) == 2  # two zones blend in their regeneration
     np.testing.assert_array_equal(square57.in_neighbours, nbrs)
     np.testing.assert_allclose(p.desired_positions[:, :2], positions, atol=1e-6, rtol=0)
     np.testing.assert_allclose(p.desired_weights, weights, atol=1e-6, rtol=0)

@@ -92,6 +92,15 @@ def test_a_zone_with_targets_only_on_its_boundary_is_regenerated_as_in_the_plan(
     assert not wide.regenerated and len(wide.positions) == 3
     one_inside = World(Targets(np.vstack([on_faces, [[2.0, 2.0, 0.0]]]), np.ones(5)), 2, epsilon=1e-3)
     assert not one_inside.sense(ZoneQuery(zone, 0.0)).regenerated  # one inside: the targets
+    # asked for its regeneration (a zone short of one target's worth blends it in): the
+    # regeneration of the zone itself, the one the plan computes, whatever it holds
+    asked = one_inside.sense(ZoneQuery(zone, 0.0, regenerate=True))
+    assert asked.regenerated
+    expect_pts, expect_inten = one_inside.regenerator.samples(zone)
+    np.testing.assert_allclose(asked.positions[:, :2], expect_pts)
+    np.testing.assert_allclose(asked.intensity, expect_inten)
+    assert ZoneQuery.decode(ZoneQuery(zone, 0.0, regenerate=True).encode()).regenerate
+    assert not ZoneQuery.decode(ZoneQuery(zone, 0.0).encode()).regenerate
 
 
 @pytest.mark.parametrize(
@@ -103,6 +112,7 @@ def test_a_zone_with_targets_only_on_its_boundary_is_regenerated_as_in_the_plan(
         b'{"zone": [[0, 0], [1, 0], [0, "x"]]}',
         b'{"zone": [[0, 0], [1e300, 0], [0, 1]]}',
         b"[1, 2, 3]",
+        b'{"zone": [[0, 0], [1, 0], [0, 1]], "regenerate": "yes"}',
     ],
 )
 def test_bad_queries_get_an_error_not_silence(world, payload: bytes) -> None:
