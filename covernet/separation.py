@@ -37,6 +37,11 @@ aims ``RIGHT_HAND_TURN_RAD`` to the right of its goal instead, projected onto th
 Every agent turns the same way, so two that meet head-on pass each other like traffic, and one
 behind a wall walks along it to its end. The cell bounds the turned setpoint as it bounds the
 law's, so the turn costs no separation.
+
+Sliding and turning are still greedy: a vehicle whose goal lies beyond a bay of vehicles already
+in place stops in the bay's corner for good. So the setpoint first aims along the shortest way
+round the vehicles the sensor reports standing (:func:`detour_offset`); the cell then handles
+the moving ones and bounds the result as before. At the plan nobody's way is in question.
 """
 
 from __future__ import annotations
@@ -58,6 +63,21 @@ BLOCKED_PROGRESS = 0.1
 #: this far away.
 RIGHT_HAND_TURN_RAD = math.radians(90.0)
 TURN_REACH_M = 4.0
+
+
+#: A reported vehicle slower than this stands (settled, hovering), m/s: the way to the goal is
+#: planned round the standing ones (:func:`detour_offset`), the cell handles the moving ones.
+STANDING_M_S = 0.3
+#: The way round standing vehicles keeps this much more than the cell's distance at rest, metres:
+#: a gap the way goes through is one the cell lets the vehicle through.
+DETOUR_SLACK_M = 0.05
+#: The way is planned round at most this many standing vehicles, the nearest, and only those
+#: within ``NEAR_M`` (what is reported at rest).
+DETOUR_DISCS = 12
+#: Points on each standing vehicle's circle that the way may turn at.
+DETOUR_SAMPLES = 12
+#: The setpoint is this far along the way (pure pursuit), or the goal if nearer, metres.
+DETOUR_LOOKAHEAD_M = 1.5
 
 
 #: Vehicles this near are always reported, whatever their speeds (the range at rest, which the
@@ -250,7 +270,13 @@ def separate_one(
     limit = np.maximum(limit, np.minimum(half_gap, 0.0))
     if holding:
         limit = np.where(half_gap < 0.0, half_gap, np.inf)
-    wanted = out[:2] - pos_m[:2]
+    goal = out[:2] - pos_m[:2]
+    goal_m = float(np.hypot(*goal))
+    wanted = goal
+    if not holding and others_vel_m_s is not None:
+        standing = (np.hypot(their_vel[:, 0], their_vel[:, 1]) < STANDING_M_S) & (dist <= NEAR_M)
+        if standing.any():
+            wanted = detour_offset(goal, -rel[standing], params.rest_m + DETOUR_SLACK_M)
     way_m = float(np.hypot(*wanted))
     # a face farther than any step can reach cannot bind (a projection onto a cell that holds
     # the vehicle moves no point farther from it than it was)
@@ -258,12 +284,107 @@ def separate_one(
     binding = limit <= reach
     away, limit = away[binding], limit[binding]
     step = _project(wanted, away, limit)
-    if not holding and way_m > params.min_m + params.margin_m:
-        goal_dir = wanted / way_m
-        if step @ goal_dir < BLOCKED_PROGRESS * min(way_m, 1.0):
-            step = _project(_turned_right(goal_dir) * min(way_m, TURN_REACH_M), away, limit)
+    if not holding and goal_m > params.min_m + params.margin_m and way_m > 0.0:
+        way_dir = wanted / way_m
+        if step @ way_dir < BLOCKED_PROGRESS * min(way_m, 1.0):
+            step = _project(_turned_right(way_dir) * min(goal_m, TURN_REACH_M), away, limit)
     out[:2] = pos_m[:2] + step
     return out
+
+
+def detour_offset(goal_m: np.ndarray, standing_m: np.ndarray, radius_m: float) -> np.ndarray:
+    """Where to aim on the shortest way to ``goal_m`` that keeps ``radius_m`` from every
+    standing vehicle.
+
+    Sliding along the cell's faces is greedy: a vehicle whose goal lies beyond a bay of
+    vehicles already in place stops in the bay's corner, and the right-hand turn walks it out
+    and back in for ever. The shortest way round standing obstacles has no such corner. It is
+    found on a visibility graph over ``DETOUR_SAMPLES`` points round each one's circle.
+
+    Args:
+        goal_m: ``(2,)`` the goal, as an offset from the vehicle, metres.
+        standing_m: ``(K, 2)`` the standing vehicles, offsets from the vehicle; a nearer one
+            than ``radius_m`` counts as just short of here, and one within ``radius_m`` of the
+            goal is not in the way to it (the cell keeps the distance from it there, and it
+            is not where it is going: a plan keeps more than ``radius_m`` between points).
+        radius_m: the distance the way keeps from each.
+
+    Returns:
+        ``(2,)`` ``goal_m`` itself when the straight line keeps the distance, or when no way
+        does (walled in: the cell and the right-hand turn are left to it); else the point
+        ``DETOUR_LOOKAHEAD_M`` along the way (or its first corner, if farther).
+    """
+    goal = np.asarray(goal_m, dtype=float)
+    centres = np.asarray(standing_m, dtype=float).reshape(-1, 2)
+    origin = np.zeros(2)
+    radius = np.minimum(radius_m, np.hypot(centres[:, 0], centres[:, 1]) - 1e-3)
+    # one standing on the goal is not in the way to it: the cell keeps the distance from it
+    there = np.hypot(*(centres - goal).T) < radius
+    centres, radius = centres[~there], radius[~there]
+    to_line = _segment_distance(centres, origin, goal)
+    if len(centres) == 0 or (to_line >= radius - 1e-9).all():
+        return goal
+    nearest = np.argsort(np.hypot(centres[:, 0], centres[:, 1]))[:DETOUR_DISCS]
+    centres, radius = centres[nearest], radius[nearest]
+    turn = 2.0 * math.pi * np.arange(DETOUR_SAMPLES) / DETOUR_SAMPLES
+    # the points at the corners of a polygon round each circle, its sides tangent to it
+    ring = centres[:, None, :] + (radius / math.cos(math.pi / DETOUR_SAMPLES))[:, None, None] * np.stack(
+        [np.cos(turn), np.sin(turn)], axis=1
+    )
+    ring = ring.reshape(-1, 2)
+    clear = (np.sqrt(((ring[:, None, :] - centres[None]) ** 2).sum(axis=-1)) >= radius - 1e-9).all(axis=1)
+    nodes = np.vstack([origin, goal, ring[clear]])
+    n = len(nodes)
+    seen = _sees(nodes, centres, radius - 1e-6)
+    length = np.sqrt(((nodes[:, None, :] - nodes[None, :, :]) ** 2).sum(axis=-1))
+    edge = np.where(seen, length, np.inf)
+    far = np.full(n, np.inf)
+    far[0] = 0.0
+    prev = np.full(n, -1)
+    done = np.zeros(n, dtype=bool)
+    for _ in range(n):
+        u = int(np.argmin(np.where(done, np.inf, far)))
+        if not np.isfinite(far[u]) or u == 1:
+            break
+        done[u] = True
+        via = far[u] + edge[u]
+        better = via < far
+        far[better], prev[better] = via[better], u
+    if not np.isfinite(far[1]):
+        return goal
+    path = [1]
+    while path[-1] != 0:
+        path.append(int(prev[path[-1]]))
+    points = nodes[path[::-1]]
+    legs = np.hypot(*np.diff(points, axis=0).T)
+    ahead = min(max(DETOUR_LOOKAHEAD_M, float(legs[0])), float(legs.sum()))
+    ends = np.cumsum(legs)
+    k = min(int(np.searchsorted(ends, ahead - 1e-12)), len(legs) - 1)
+    start = ends[k] - legs[k]
+    share = (ahead - start) / legs[k] if legs[k] > 0 else 1.0
+    return points[k] + share * (points[k + 1] - points[k])
+
+
+def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The distance of each point ``(K, 2)`` from the segment ``a``-``b`` (``(2,)`` each): ``(K,)``."""
+    ab = b - a
+    t = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-24), 0.0, 1.0)
+    return np.hypot(*(points - a - t[:, None] * ab).T)
+
+
+def _sees(nodes: np.ndarray, centres: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """``(n, n)``: whether the segment between each two of ``nodes`` ``(n, 2)`` keeps
+    ``radius`` ``(K,)`` from every one of ``centres`` ``(K, 2)``."""
+    ax, ay = nodes[:, 0:1], nodes[:, 1:2]
+    abx, aby = nodes[:, 0][None, :] - ax, nodes[:, 1][None, :] - ay
+    span = np.maximum(abx * abx + aby * aby, 1e-24)
+    seen = np.ones(abx.shape, dtype=bool)
+    for (cx, cy), r in zip(centres, radius, strict=True):
+        rx, ry = cx - ax, cy - ay
+        t = np.clip((rx * abx + ry * aby) / span, 0.0, 1.0)
+        dx, dy = rx - t * abx, ry - t * aby
+        seen &= dx * dx + dy * dy >= r * r
+    return seen
 
 
 def _turned_right(direction: np.ndarray) -> np.ndarray:

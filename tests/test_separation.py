@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
 from support import REPO
 
 from covernet import metrics
 from covernet.separation import (
+    DETOUR_SLACK_M,
     NEAR_M,
     SeparationParams,
+    detour_offset,
     own_reach_m,
     range_speed_m_s,
     report_radius_m,
@@ -153,6 +158,89 @@ def test_two_agents_meeting_head_on_get_past_each_other_keeping_their_distance()
     """Each aims at the other's start: they swap places, never closer than the distance kept."""
     miss_a, miss_b, closest = _head_on()
     assert np.hypot(*miss_a[:2]) < 0.01 and np.hypot(*miss_b[:2]) < 0.01
+    assert closest >= REST - 1e-9
+
+
+def _walk_among_standing(goal_m, standing_m, steps: int = 300) -> tuple[np.ndarray, float]:
+    """As :func:`_walk`, with the others reported standing (velocity zero)."""
+    pos, closest = np.array([0.0, 0.0, 10.0]), np.inf
+    still = np.zeros_like(standing_m)
+    for _ in range(steps):
+        pos = separate_one(goal_m, pos, np.zeros(3), standing_m, P, False, still)
+        closest = min(closest, float(np.hypot(*(standing_m[:, :2] - pos[:2]).T).min()))
+    return pos, closest
+
+
+def _cup(radius_m: float = 3.0, count: int = 9) -> np.ndarray:
+    """Standing vehicles round the origin on 225° of a circle, open towards -x, 1.46 m apart."""
+    turn = np.linspace(-0.625 * np.pi, 0.625 * np.pi, count)
+    return np.column_stack([radius_m * np.cos(turn), radius_m * np.sin(turn), np.full(count, 10.0)])
+
+
+def test_a_vehicle_in_a_bay_of_standing_vehicles_goes_out_and_round_to_its_goal(monkeypatch) -> None:
+    """Its goal lies behind the bay's far side. Sliding along the faces stops in the bay, and
+    the right-hand turn walks it along the side and back; the shortest way round the standing
+    vehicles leads out of the opening and round, never closer than the distance kept."""
+    import covernet.separation as separation
+
+    goal, cup = np.array([7.0, 0.0, 10.0]), _cup()
+    assert np.hypot(*np.diff(cup[:, :2], axis=0).T).max() < 2 * REST  # no gap to pass
+    pos, closest = _walk_among_standing(goal, cup)
+    assert np.hypot(*(pos - goal)[:2]) < 0.01
+    assert closest >= REST - 1e-9
+    monkeypatch.setattr(separation, "detour_offset", lambda goal_m, standing_m, radius_m: goal_m)
+    stuck, _ = _walk_among_standing(goal, cup)
+    assert np.hypot(*(stuck - goal)[:2]) > 5.0
+
+
+def test_the_detour_is_the_straight_line_where_that_keeps_the_distance() -> None:
+    cup = _cup()[:, :2]
+    radius = REST + DETOUR_SLACK_M
+    assert np.array_equal(detour_offset(np.array([-6.0, 0.0]), cup, radius), [-6.0, 0.0])
+    assert np.array_equal(detour_offset(np.array([7.0, 0.0]), np.zeros((0, 2)), radius), [7.0, 0.0])
+    # one standing on the goal is not in the way to it
+    assert np.array_equal(detour_offset(cup[4, :2] + [0.3, 0.0], cup, radius), cup[4, :2] + [0.3, 0.0])
+    # walled in: left to the cell and the right-hand turn
+    ring = np.column_stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)]) * 2.0
+    assert np.array_equal(detour_offset(np.array([6.0, 0.0]), ring, radius), [6.0, 0.0])
+    aim = detour_offset(np.array([7.0, 0.0]), cup, radius)
+    assert aim[0] < 0.0  # out of the opening first
+
+
+def _way_exists(goal_xy: np.ndarray, standing_xy: np.ndarray, clear_m: float, cell_m: float = 0.05) -> bool:
+    """Whether the origin and ``goal_xy`` are joined by points all ``clear_m`` from every
+    standing vehicle (a flood fill on a grid)."""
+    lo = np.minimum(goal_xy, 0.0) - 15.0
+    xs = np.arange(lo[0], max(goal_xy[0], 0.0) + 15.0, cell_m)
+    ys = np.arange(lo[1], max(goal_xy[1], 0.0) + 15.0, cell_m)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    free = np.ones(gx.shape, dtype=bool)
+    for cx, cy in standing_xy:
+        free &= (gx - cx) ** 2 + (gy - cy) ** 2 > clear_m**2
+    label, _ = ndimage.label(free)
+    at = lambda p: label[tuple(np.round((p - lo) / cell_m).astype(int))]  # noqa: E731
+    return at(np.zeros(2)) != 0 and at(np.zeros(2)) == at(goal_xy)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31), st.integers(4, 16))
+def test_a_vehicle_reaches_its_goal_among_standing_vehicles_wherever_a_way_exists(
+    seed: int, count: int
+) -> None:
+    """Random crowds of standing vehicles (1.4 m apart or more, as a plan keeps them), a goal
+    behind them: wherever a way keeps 1.25 m from all of them, the vehicle gets there, never
+    closer than the distance kept to any."""
+    rng = np.random.default_rng(seed)
+    goal = np.append(rng.uniform(-8.0, 8.0, 2), 10.0)
+    standing: list[np.ndarray] = []
+    for p in rng.uniform(-7.0, 7.0, (count * 4, 2)):
+        kept = [np.zeros(2), goal[:2], *standing]
+        if len(standing) < count and np.hypot(*(np.array(kept) - p).T).min() >= P.min_m + P.margin_m:
+            standing.append(p)
+    crowd = np.column_stack([np.array(standing), np.full(len(standing), 10.0)])
+    assume(_way_exists(goal[:2], crowd[:, :2], REST + DETOUR_SLACK_M + 0.1))
+    pos, closest = _walk_among_standing(goal, crowd)
+    assert np.hypot(*(pos - goal)[:2]) < 0.01
     assert closest >= REST - 1e-9
 
 
