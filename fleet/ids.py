@@ -43,3 +43,9 @@ def parse_ids(text: str) -> list[int]:
     if not ids:
         raise argparse.ArgumentTypeError("no agent ids")
     return ids
+
+
+def ids_text(ids: list[int], shown: int = 12) -> str:
+    """Agent ids for a log line, sorted: the first ``shown`` and how many more."""
+    ids = sorted(set(ids))
+    return ", ".join(map(str, ids[:shown])) + (f" and {len(ids) - shown} more" if len(ids) > shown else "")

@@ -26,8 +26,9 @@ from covernet.targets import Targets
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import MAX_FLEET_FILE_BYTES, Fleet
-from fleet.ids import parse_agent_id
+from fleet.ids import ids_text, parse_agent_id
 from gcs import report
+from gcs.braking import ANSWER_WAIT_S, BRAKING_PARAM, braking_report, braking_warnings
 from gcs.mission import mission_for, plan_for
 from gcs.recorder import FlightRecorder
 from gcs.vehicles import GUIDED, LAND, RTL, TAKEOFF, M, VehicleLinks, mode_name
@@ -132,6 +133,11 @@ class GroundStation:
         self.record = FlightRecord()
         self._settled_since: float | None = None
         self._settled_off_plan = False
+        #: the vehicles' braking against the separation's (:func:`gcs.braking.braking_report`),
+        #: once every vehicle answered or ANSWER_WAIT_S passed; None until then
+        self.braking: dict | None = None
+        self._braking_asked_at = -math.inf
+        self._braking_first_ask: float | None = None
         self._last_snapshot_sim = -math.inf
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -421,8 +427,41 @@ class GroundStation:
             and self.mission.phase not in ("land", "rtl")
         ):
             self._advance(now)
+        self._watch_braking(now)
         self._supervise()
         time.sleep(BATCH_S)
+
+    def _watch_braking(self, now: float) -> None:
+        """Ask the live vehicles for ``WPNAV_ACCEL`` (once a second until each answered) and,
+        when all did or ``ANSWER_WAIT_S`` passed, say plainly which brake softer than the
+        separation counts on."""
+        sep = self.fleet.mission.separation
+        if self.braking is not None or sep is None:
+            return
+        views = self.vehicles.views
+        missing = [k for k, v in enumerate(views) if BRAKING_PARAM not in v.params]
+        if self._braking_first_ask is None:
+            if not any(v.alive(now) for v in views):
+                return
+            self._braking_first_ask = now
+        waited = now - self._braking_first_ask > ANSWER_WAIT_S / min(self.time_scale, 1.0)
+        if missing and not waited:
+            if now - self._braking_asked_at >= 1.0:
+                self._braking_asked_at = now
+                for k in missing:
+                    if views[k].alive(now):
+                        self.vehicles.request_param(k, BRAKING_PARAM)
+            return
+        self.braking = braking_report(
+            sep.brake_m_s2, {v.agent_id: v.params.get(BRAKING_PARAM) for v in views}
+        )
+        for line in braking_warnings(self.braking):
+            self.event("separation", f"WARNING: {line}")
+        if self.braking["ok"]:
+            self.event(
+                "separation",
+                f"every vehicle brakes at {BRAKING_PARAM} >= brake_m_s2 {sep.brake_m_s2:g} m/s², as the separation counts on",
+            )
 
     # ------------------------------------------------------------------------- bring-up
 
@@ -473,7 +512,7 @@ class GroundStation:
             return
         limit_s = self._stage_limit_s(stage)
         if now - self.stage_started > limit_s:
-            self.stage_failed = f"stage {stage.name} timed out after {limit_s:.0f} s; late: {_ids(late)}"
+            self.stage_failed = f"stage {stage.name} timed out after {limit_s:.0f} s; late: {ids_text(late)}"
             self.event("stage", self.stage_failed)
 
     def _stage_limit_s(self, stage: Stage) -> float:
@@ -625,6 +664,7 @@ class GroundStation:
             "phase": self.mission.phase,
             "stage": stage,
             "stage_failed": self.stage_failed,
+            "braking": self.braking,
             "sim_time_s": round(self.sim_time_s(), 3),
             "coverage_time_s": None
             if self.coverage_start_sim_s is None
@@ -663,6 +703,7 @@ class GroundStation:
         final = pos[-1]
         dim = self.fleet.mission.dim
         return {
+            "braking": self.braking,
             "duration_s": round(float(t[-1]), 3),
             # the longest the gcs's view of the whole fleet was missing (a starved gcs process,
             # lost links): the settle times below are only as precise as this
@@ -699,8 +740,3 @@ class GroundStation:
         self.selector.close()
         os.close(self._wake_r)
         os.close(self._wake_w)
-
-
-def _ids(ids: list[int]) -> str:
-    ids = sorted(set(ids))
-    return ", ".join(map(str, ids[:12])) + (f" and {len(ids) - 12} more" if len(ids) > 12 else "")

@@ -24,6 +24,7 @@ from fleet.codecs import TIME_SCALE_RANGE
 from fleet.fleetfile import Fleet, load
 from fleet.zsession import ZenohUnavailableError, open_client, router_config
 from gcs import credentials, report
+from gcs.braking import braking_warnings
 from gcs.daemon import GroundStation
 from gcs.recorder import FlightRecorder
 
@@ -633,6 +634,8 @@ def _print_summary(doc: dict) -> None:
     lines = ["", "summary"]
     if "plan" in doc:
         lines += [f"  {note}" for note in report.plan_notes(doc) if note.startswith("WARNING")]
+    if f and f.get("braking"):
+        lines += [f"  WARNING: {line}" for line in braking_warnings(f["braking"])]
     if f:
         lines += [
             f"  converged to 0.5 m of the plan at {_num(f.get('converged_0p5_s'))} s, to 0.1 m at {_num(f.get('converged_0p1_s'))} s (from coverage start)",

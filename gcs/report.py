@@ -5,6 +5,7 @@ One module builds them so every command reports a plan and a flight the same way
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -21,6 +22,7 @@ from covernet.simulate import Flight
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
 from fleet.fleetfile import Fleet
+from gcs.braking import BRAKING_PARAM
 
 PLAN_FORMAT = "covernet.plan/1"
 SIMULATE_FORMAT = "covernet.simulate/1"
@@ -59,6 +61,7 @@ def mission_section(fleet: Fleet) -> dict[str, Any]:
             "leaders": _vec(m.leader_gains.as_array()),
             "followers": _vec(m.follower_gains.as_array()),
         },
+        "separation": None if m.separation is None else dataclasses.asdict(m.separation),
     }
 
 
@@ -247,6 +250,13 @@ def plan_notes(doc: dict[str, Any]) -> list[str]:
     notes = []
     if sep["clear_m"] is None:
         notes.append("the mission keeps no separation: the plan is Algorithm 1's own")
+    kept = doc.get("mission", {}).get("separation")
+    if kept:
+        notes.append(
+            f"the separation counts on every vehicle braking at {kept['brake_m_s2']:g} m/s² or harder "
+            f"(ArduCopter: {BRAKING_PARAM} >= {100 * kept['brake_m_s2']:g} cm/s²); gcs up and gcs run "
+            "read it from every vehicle and warn of any that brake softer"
+        )
     if sep["pushed"]:
         moved = sorted(sep["pushed"], key=lambda i: -agents[i]["placement_moved_m"])
         worst = agents[moved[0]]

@@ -32,6 +32,7 @@ WANTED = frozenset(
         M.MAVLINK_MSG_ID_SYS_STATUS,
         M.MAVLINK_MSG_ID_COMMAND_ACK,
         M.MAVLINK_MSG_ID_STATUSTEXT,
+        M.MAVLINK_MSG_ID_PARAM_VALUE,
     }
 )
 #: A vehicle whose heartbeat is older than this (simulated seconds: wall seconds at real time)
@@ -59,6 +60,8 @@ class VehicleView:
     arrivals: deque = field(default_factory=lambda: deque(maxlen=200))
     texts: deque = field(default_factory=lambda: deque(maxlen=20))
     acks: dict[int, int] = field(default_factory=dict)
+    #: parameters the vehicle reported (PARAM_VALUE), by name
+    params: dict[str, float] = field(default_factory=dict)
     #: HEARTBEAT_TIMEOUT_S in wall seconds (longer for a fleet simulated slower than real time)
     timeout_wall_s: float = HEARTBEAT_TIMEOUT_S
 
@@ -148,6 +151,11 @@ class VehicleLinks:
                 view.battery_pct = int(msg.battery_remaining)
             elif kind == "COMMAND_ACK":
                 view.acks[int(msg.command)] = int(msg.result)
+            elif kind == "PARAM_VALUE":
+                name = (
+                    msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+                )
+                view.params[name.split("\x00", 1)[0]] = float(msg.param_value)
             elif kind == "STATUSTEXT":
                 text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
                 view.texts.append(text)
@@ -186,6 +194,11 @@ class VehicleLinks:
         self.links[k].send(msg)
         if self.tap is not None:
             self.tap(self.views[k].agent_id, msg, "tx")  # packed by now: its header is filled in
+
+    def request_param(self, k: int, name: str) -> None:
+        """Ask vehicle ``k`` for one parameter by name (answered with PARAM_VALUE)."""
+        v = self.views[k]
+        self._send(k, M.MAVLink_param_request_read_message(v.system_id, 1, name.encode(), -1))
 
     def set_mode(self, k: int, mode: int) -> None:
         self.command(k, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)

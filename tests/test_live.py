@@ -101,6 +101,8 @@ def test_gcs_up_flies_the_default_mission_to_the_plan(tmp_path: Path) -> None:
     assert flight["min_separation"]["source"].startswith("sitl")
     assert flight["min_separation_observed_m"] >= keep_m - 0.1  # telemetry's view
     assert doc["processes"]["bridges"]["separation_acts"] > 0
+    # every vehicle reported its WPNAV_ACCEL, and brakes as the mission counts on
+    assert flight["braking"]["ok"] and flight["braking"]["checked"] == 57, flight["braking"]
     kinds = doc["resources"]["by_kind"]
     assert set(kinds) == {"router", "sitl", "agent-bridge", "gcs"}
     assert all(e["cpu_s"] > 0 and e["peak_rss_mb_max"] > 10 for e in kinds.values())
@@ -143,12 +145,24 @@ def test_gcs_up_with_targets_from_a_csv_never_seen(tmp_path: Path) -> None:
     csv.write_text(
         "x,y,z,intensity\n" + "".join(f"{x:.3f},{y:.3f},0,{rng.uniform(0.2, 1.0):.3f}\n" for x, y in pts)
     )
+    # a mission that counts on harder braking than the sitl's vehicles give (WPNAV_ACCEL 5 m/s²)
     fleet_path = write_fleet(
-        tmp_path / "fleet.toml", free_udp_base(9), layers=1, name="csv", router_port=free_tcp_port()
+        tmp_path / "fleet.toml",
+        free_udp_base(9),
+        layers=1,
+        name="csv",
+        router_port=free_tcp_port(),
+        extra="[mission.separation]\nbrake_m_s2 = 6.0",
     )
     doc = _gcs_up(
         fleet_path, tmp_path / "up.json", tmp_path / "up.log", "--targets", str(csv), "--until", "converged"
     )
+    braking = doc["flight"]["braking"]
+    assert not braking["ok"] and {int(a) for a in braking["under"]} == set(range(1, 10)), braking
+    assert set(braking["under"].values()) == {5.0}
+    said = [e["text"] for e in doc["events"] if e["kind"] == "separation"]
+    assert any(t.startswith("WARNING: 9 vehicle(s) brake softer") for t in said), said
+    assert "WARNING: 9 vehicle(s) brake softer" in (tmp_path / "up.log").read_text()
     fleet = load(fleet_path)
     targets = fleet.targets(csv)
     m = fleet.mission

@@ -323,7 +323,8 @@ SETTLE_LIMIT_S = {"ellipse": 19.0, "triangle": 20.0, "random": 22.0, "circles": 
 @pytest.mark.parametrize("shape", ["ellipse", "circles", "triangle", "random"])
 def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> None:
     fleet = load(REPO / "deploy" / "fleet.toml")
-    assert fleet.mission.separation == SeparationParams()  # the fleet file's defaults
+    # the defaults, but braking at the sitl's WPNAV_ACCEL
+    assert fleet.mission.separation == SeparationParams(brake_m_s2=5.0)
     if shape == "random":
         rng = np.random.default_rng(11)
         targets = Targets(
