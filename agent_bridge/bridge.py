@@ -24,6 +24,7 @@ from fleet import frames
 from fleet.codecs import AgentSpec, AgentState, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.mavconn import MavConnection
 from fleet.simpace import SimPace, heartbeat_period_wall_s
+from fleet.states import FLYING_STATUSES, BridgeStatus, MissionPhase, ZoneState
 
 M = mavlink2
 log = logging.getLogger(__name__)
@@ -41,9 +42,8 @@ LINK_TIMEOUT_S = 1.0
 #: vehicle leaves); one older than this (simulated seconds) is too old to carry forward and
 #: counts as a lost sensor.
 NEARBY_HOLD_S = 0.5
-#: Simulated seconds a zone query waits for the sensor's answer (one is in flight at a time);
-#: at a slow pace a wall-clock timeout expired before a loaded sitl answered, and the query
-#: asked again (half of 371,810 queries of a 1,461-agent flight went unanswered).
+#: Simulated seconds a zone query waits for the sensor's answer (one is in flight at a time):
+#: simulated, so that a slow-paced, loaded sitl still answers in time.
 SENSOR_QUERY_TIMEOUT_S = 0.5
 #: A zone short of one target's worth blends in its regeneration: the last regenerated answer
 #: serves, carried onto the zone, while every vertex is within ``tol`` of the zone it was asked
@@ -65,7 +65,7 @@ WANTED = frozenset(
     }
 )
 #: States a neighbour must report for its position to be used.
-USABLE = frozenset({"standby", "active", "hold", "gcs-lost"})
+USABLE = FLYING_STATUSES
 
 
 @dataclass
@@ -146,6 +146,11 @@ def mission_ranks(mission: Mission) -> dict[int, tuple[int, int]]:
     return _ranks_of(mission.fleet, mission.version, nbrs)
 
 
+def _reported(vec: np.ndarray) -> tuple[float, float, float]:
+    """A 3-vector as the state reports it: to 0.1 mm (m/s), which keeps the messages short."""
+    return (round(float(vec[0]), 4), round(float(vec[1]), 4), round(float(vec[2]), 4))
+
+
 def stopping_point(pos_m: np.ndarray, vel_m_s: np.ndarray, decel_m_s2: float) -> np.ndarray:
     """Where a vehicle at ``pos_m`` ``(3,)`` moving at ``vel_m_s`` ``(3,)`` comes to rest
     braking horizontally at ``decel_m_s2`` (a target there is reached without turning back);
@@ -207,11 +212,11 @@ class Bridge:
         self.last_interval_request = -math.inf
         self.setpoint: np.ndarray | None = None
         self.hold_setpoint: np.ndarray | None = None
-        self.status = "no-mission"
+        self.status = BridgeStatus.NO_MISSION
         self.reason = ""
         self.weights: dict[int, float] = {}
         self.zone_count = 0
-        self.zone_state = ""
+        self.zone_state = ZoneState.NONE
         self.stats = BridgeStats()
         self._last_inputs: tuple | None = None
         self._latency_ms: float | None = None
@@ -232,7 +237,9 @@ class Bridge:
             )
             return
         new_geometry = self.mission is None or mission.version != self.mission.version
-        entering_hold = mission.phase == "hold" and (self.mission is None or self.mission.phase != "hold")
+        entering_hold = mission.phase == MissionPhase.HOLD and (
+            self.mission is None or self.mission.phase != MissionPhase.HOLD
+        )
         self.mission = mission
         self.spec = spec
         self.pace.asked = mission.time_scale
@@ -376,7 +383,9 @@ class Bridge:
 
     def _holding(self) -> bool:
         """Flying to a fixed hold point: the operator's, or a lost gcs's."""
-        return self.status == "gcs-lost" or (self.status == "hold" and self.mission.phase == "hold")
+        return self.status == BridgeStatus.GCS_LOST or (
+            self.status == BridgeStatus.HOLD and self.mission.phase == MissionPhase.HOLD
+        )
 
     def on_sensor(self, query: ZoneQuery, answer: ZoneTargets) -> None:
         """Take the sensor's answer to ``query``. A regenerated answer to a widened query also
@@ -407,15 +416,15 @@ class Bridge:
             return None
         status = self.status
         if not self.link_ok(now_wall):
-            status = "link-lost"
+            status = BridgeStatus.LINK_LOST
         version = self.mission.version if self.mission else 0
         return AgentState(
             self.agent_id,
             version,
             self.sim_time_s,
             now_wall,
-            tuple(self.pos_m),
-            tuple(self.vel_m_s),
+            _reported(self.pos_m),
+            _reported(self.vel_m_s),
             status,
             rejected_elsewhere + self.link.link.stats.rejected,
         )
@@ -428,21 +437,21 @@ class Bridge:
         """This tick's setpoint (None: send nothing) and a sensor query to send (or None)."""
         mission = self.mission
         if mission is None or self.spec is None:
-            self.status, self.reason = "no-mission", "waiting for a mission"
+            self.status, self.reason = BridgeStatus.NO_MISSION, "waiting for a mission"
             return None, None
         if not self.link_ok(now_wall):
-            self.status, self.reason = "link-lost", "no position from the vehicle"
+            self.status, self.reason = BridgeStatus.LINK_LOST, "no position from the vehicle"
             return None, None
         phase = mission.phase
-        if phase in ("land", "rtl"):
-            self.status, self.reason = "stopped", f"fleet in {phase}"
+        if phase in (MissionPhase.LAND, MissionPhase.RTL):
+            self.status, self.reason = BridgeStatus.STOPPED, f"fleet in {phase}"
             self.setpoint = None
             return None, None
-        if phase == "standby":
-            self.status, self.reason = "standby", "waiting for coverage to start"
+        if phase == MissionPhase.STANDBY:
+            self.status, self.reason = BridgeStatus.STANDBY, "waiting for coverage to start"
             return None, None
-        if phase == "hold":
-            self.status, self.reason = "hold", "operator hold"
+        if phase == MissionPhase.HOLD:
+            self.status, self.reason = BridgeStatus.HOLD, "operator hold"
             if self.hold_setpoint is None:
                 self.hold_setpoint = self.pos_m.copy()
             return self.hold_setpoint, None
@@ -454,15 +463,15 @@ class Bridge:
                 log.warning("agent %d: ground station lost; holding position", self.agent_id)
             # its own status: a new gcs that finds the fleet so takes it over in coverage, not
             # in an operator's hold
-            self.status, self.reason = "gcs-lost", "holding until a ground station is back"
+            self.status, self.reason = BridgeStatus.GCS_LOST, "holding until a ground station is back"
             return self.hold_setpoint, None
         if self._gcs_hold:
             self._gcs_hold, self.hold_setpoint = False, None
             log.info("agent %d: ground station back; covering again", self.agent_id)
         if self.spec.role != "follower":
-            self.status, self.reason = "active", ""
+            self.status, self.reason = BridgeStatus.ACTIVE, ""
             self.setpoint = np.array(self.spec.target, dtype=float)
-            self.zone_state = "leader"
+            self.zone_state = ZoneState.LEADER
             return self.setpoint, None
         return self._follow(now_wall)
 
@@ -486,9 +495,9 @@ class Bridge:
         ]
         if missing:
             # a stale or vanished neighbour: hold the last safe setpoint, report, resume later
-            if self.status != "hold":
+            if self.status != BridgeStatus.HOLD:
                 self.stats.stale_events += 1
-            self.status, self.reason = "hold", f"neighbour {missing[0]} stale"
+            self.status, self.reason = BridgeStatus.HOLD, f"neighbour {missing[0]} stale"
             if self.setpoint is None:
                 self.setpoint = self.pos_m.copy()
             return self.setpoint, None
@@ -502,13 +511,13 @@ class Bridge:
             and np.abs(nbr - last[0]).max() <= REUSE_TOL_M
         ):
             # the same inputs (to the vehicles' noise floor) give the same decision: reuse it
-            self.status, self.reason = "active", ""
+            self.status, self.reason = BridgeStatus.ACTIVE, ""
             self._stamp(now_wall)
             return self.setpoint, None
         zone = nbr[:, : mission.dim]
         decision, query = self._decide_zone(nbr, zone)
         self.stats.decisions += 1
-        self.status, self.reason = "active", ""
+        self.status, self.reason = BridgeStatus.ACTIVE, ""
         self.weights = {j: float(w) for j, w in zip(self.in_neighbours, decision.weights, strict=True)}
         self.zone_count = decision.zone_count
         self.setpoint = decision.setpoint
@@ -631,7 +640,7 @@ class Bridge:
             )
         )
         self.stats.setpoints += 1
-        if self.status == "active" and self.spec is not None and self.spec.role == "follower":
+        if self.status == BridgeStatus.ACTIVE and self.spec is not None and self.spec.role == "follower":
             if self._latency_ms is not None:
                 sent_after_ms = (time.time() - now_wall) * 1e3
                 self.stats.latency_ms.append(sent_after_ms + self._latency_ms)

@@ -27,6 +27,7 @@ from agent_bridge.bridge import Bridge
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.simpace import WINDOW_S, level_scale, pace_level
+from fleet.states import MissionPhase
 
 log = logging.getLogger(__name__)
 
@@ -335,7 +336,11 @@ class BridgeHost:
         setpoint, query = b.decide(now)
         if setpoint is not None:  # covering or holding: never closer than the separation
             setpoint = b.separated(setpoint, now)
-        if b.mission is not None and b.mission.phase in ("coverage", "hold") and b.link_ok(now):
+        if (
+            b.mission is not None
+            and b.mission.phase in (MissionPhase.COVERAGE, MissionPhase.HOLD)
+            and b.link_ok(now)
+        ):
             st = b.stats
             st.due += 1
             if st.last_due_wall is not None:  # the ticks due since the last, at this tick's rate

@@ -6,7 +6,15 @@ class CovernetError(Exception):
 
 
 class GeometryError(CovernetError):
-    """The leading polytope, the core or a simplex violates the method's assumptions."""
+    """The leading polytope, the core or a simplex violates the method's assumptions.
+
+    Attributes:
+        part: the input at fault: ``"boundary"``, ``"core"`` or ``"layers"``.
+    """
+
+    def __init__(self, message: str, part: str = "boundary") -> None:
+        super().__init__(message)
+        self.part = part
 
 
 class TargetError(CovernetError):

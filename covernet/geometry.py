@@ -253,7 +253,7 @@ def check_polygon(boundary_xy: np.ndarray, core_xy: np.ndarray) -> None:
     if b.ndim != 2 or b.shape[1] != 2 or len(b) < 3:
         raise GeometryError("the leading polygon needs at least 3 vertices [x, y]")
     if c.shape != (2,):
-        raise GeometryError("the core must be a point [x, y]")
+        raise GeometryError("the core must be a point [x, y]", part="core")
     if not (np.isfinite(b).all() and np.isfinite(c).all()):
         raise GeometryError("coordinates must be finite numbers")
     scale = float(np.ptp(b, axis=0).max())
@@ -279,7 +279,9 @@ def check_polygon(boundary_xy: np.ndarray, core_xy: np.ndarray) -> None:
     side = edge[:, 0] * (c[1] - b[:, 1]) - edge[:, 1] * (c[0] - b[:, 0])
     if (side <= tol).any():
         k = int(np.argmin(side))
-        raise GeometryError(f"the core is not strictly inside the leading polygon (edge {k + 1})")
+        raise GeometryError(
+            f"the core is not strictly inside the leading polygon (edge {k + 1})", part="core"
+        )
 
 
 def hull_faces(vertices: np.ndarray) -> np.ndarray:
@@ -326,9 +328,11 @@ def check_polyhedron(vertices: np.ndarray, core: np.ndarray, faces: np.ndarray) 
     v = np.asarray(vertices, dtype=float)
     c = np.asarray(core, dtype=float)
     if c.shape != (3,) or not np.isfinite(c).all():
-        raise GeometryError("the core must be a finite point [x, y, z]")
+        raise GeometryError("the core must be a finite point [x, y, z]", part="core")
     scale = float(np.ptp(v, axis=0).max())
     for k, (a, b, d) in enumerate(faces):
         normal = np.cross(v[b] - v[a], v[d] - v[a])
         if np.dot(normal, c - v[a]) >= -1e-9 * scale**3:
-            raise GeometryError(f"the core is not strictly inside the leading polyhedron (face {k + 1})")
+            raise GeometryError(
+                f"the core is not strictly inside the leading polyhedron (face {k + 1})", part="core"
+            )

@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 from covernet import geometry, placement
 from covernet.network import Network
 from covernet.regeneration import Regenerator
+from covernet.states import ZoneState
 from covernet.weights import WeightQP, closed_form_single, closed_form_weights
 from covernet.zones import TargetIndex, blend_regeneration, centroid_weight
 
@@ -29,11 +30,13 @@ STATE_OK = 0
 STATE_REGENERATED = 1
 STATE_DEGENERATE = 2
 STATE_EMPTY = 3
+
+
 STATE_NAMES = {
-    STATE_OK: "ok",
-    STATE_REGENERATED: "regenerated",
-    STATE_DEGENERATE: "degenerate",
-    STATE_EMPTY: "empty",
+    STATE_OK: ZoneState.OK,
+    STATE_REGENERATED: ZoneState.REGENERATED,
+    STATE_DEGENERATE: ZoneState.DEGENERATE,
+    STATE_EMPTY: ZoneState.EMPTY,
 }
 
 

@@ -73,7 +73,7 @@ def unsettled(
     before = np.linalg.norm(positions[start] - desired, axis=-1)
     closing = (before - final) / span_s if span_s > 0 else np.zeros(len(final))
     off = np.flatnonzero(final > threshold_m)
-    off = off[np.argsort(-final[off], kind="stable")]
+    off = off[np.lexsort((off, -np.round(final[off], 9)))]  # ties to the nanometre by id
     return [
         Unsettled(int(i) + 1, float(final[i]), float(closing[i]), bool(closing[i] < STILL_M_S)) for i in off
     ]

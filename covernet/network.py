@@ -166,7 +166,7 @@ def build_network(
     b = np.asarray(boundary, dtype=float)
     c = np.asarray(core, dtype=float)
     if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or layers < 1:
-        raise GeometryError(f"layers must be a whole number >= 1 (got {layers!r})")
+        raise GeometryError(f"layers must be a whole number >= 1 (got {layers!r})", part="layers")
     if b.ndim != 2 or b.shape[1] not in (2, 3):
         raise GeometryError("boundary vertices must all be [x, y] (n = 2) or [x, y, z] (n = 3)")
     dim = b.shape[1]

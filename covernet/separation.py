@@ -1,47 +1,21 @@
 """Separation between vehicles: a correction of each agent's setpoint that keeps every pair
-apart in the horizontal plane while the fleet flies the coverage law.
+apart in the horizontal plane while the fleet flies the coverage law, from what an onboard
+proximity sensor (ADS-B In, Remote ID) reports and the agent's own velocity.
 
-The paper's law steers each follower to a convex combination of its in-neighbours and says
-nothing about the other agents: in transit from a take-off grid two agents of different zones
-came within 0.2 m of each other in the dry run. This layer needs only what an onboard
-proximity sensor (ADS-B In, Remote ID, a detect-and-avoid radar) reports: the positions of the
-vehicles within a few metres, and the agent's own velocity.
-
-It is a buffered Voronoi cell (Zhou, Wang, Bandyopadhyay and Schwager, "Fast, on-line collision
-avoidance for dynamic vehicles using buffered Voronoi cells", IEEE RA-L 2017), made for a
-position-controlled vehicle that needs time and room to stop. Each agent may move its setpoint
-towards a vehicle ``j`` at distance ``d`` by at most
+It is a buffered Voronoi cell (Zhou, Wang, Bandyopadhyay and Schwager, IEEE RA-L 2017) for a
+position-controlled vehicle that needs time and room to stop. Towards a vehicle ``j`` at
+distance ``d`` an agent may move its setpoint by at most
 
     limit_j = (d - min_m - margin_m) / 2 - horizon_s * s_j - s_j**2 / (2 * brake_m_s2)
 
-where ``s_j`` is its own speed towards ``j``: half of the gap beyond the distance to keep (``j``
-takes the other half), less what it covers before a correction reaches its autopilot
-(``horizon_s``: sensing age, control tick and link latency) and what it needs to brake at the
-autopilot's acceleration limit (ArduCopter's WPNAV_ACCEL, 2.5 m/s² by default). The limit is
-never below zero unless the pair is already too close (then each is sent back by half the
-shortfall): a setpoint where a vehicle is brakes it as hard as its autopilot can, and one
-further back would only fly it back afterwards. The law's setpoint is projected
-onto the cell these half-planes bound, which keeps its part along the cell's faces, so two
-agents slide past each other instead of stopping. Because every half-plane leaves the agent's
-own position inside it while the pair is farther apart than ``min_m + margin_m``, and a shaped
-position target is approached without overshoot, the pair does not come closer than that.
-Far from everyone, and at any configuration whose agents are at least ``min_m + margin_m``
-apart (the plan's, for one), the setpoint is the law's, so the plan's fixed point is untouched.
-
-Sliding along the faces does not get an agent past two vehicles closer together than it can
-pass between: it stops at the corner of its cell nearest its goal, and a crowd of such agents
-stalls for good (on the 1,461-agent mission, dozens of followers 5-20 m from their plan). The
-buffered-Voronoi paper resolves it with a right-hand rule; here an agent that the cell would keep from
-making ``BLOCKED_PROGRESS`` of its way (and whose goal is farther than the distance to keep)
-aims ``RIGHT_HAND_TURN_RAD`` to the right of its goal instead, projected onto the same cell.
-Every agent turns the same way, so two that meet head-on pass each other like traffic, and one
-behind a wall walks along it to its end. The cell bounds the turned setpoint as it bounds the
-law's, so the turn costs no separation.
-
-Sliding and turning are still greedy: a vehicle whose goal lies beyond a bay of vehicles already
-in place stops in the bay's corner for good. So the setpoint first aims along the shortest way
-round the vehicles the sensor reports standing (:func:`detour_offset`); the cell then handles
-the moving ones and bounds the result as before. At the plan nobody's way is in question.
+(``s_j``: its own speed towards ``j``): its half of the gap beyond the distance to keep, less
+what it covers before a correction acts and what it needs to brake. The law's setpoint is
+projected onto the cell these half-planes bound, so two agents slide past each other; where
+everyone is at least ``min_m + margin_m`` apart (the plan) the setpoint is the law's. A
+blocked agent turns right (:data:`RIGHT_HAND_TURN_RAD`) so that two that meet pass like
+traffic, and aims along the shortest way round the vehicles standing in its way
+(:func:`detour_offset`); the cell bounds every such setpoint, so none costs separation.
+History and figures: ``bench/NOTES.md``.
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from covernet import geometry
-from covernet.errors import CovernetError, GainError
+from covernet.errors import CovernetError, GainError, GeometryError
 from covernet.gains import Gains, gains_from_poles
 from covernet.layout import grid_positions, reference_grid
 from covernet.network import Network, build_network
@@ -418,11 +418,8 @@ def _network(path: Path, mission: Mission) -> Network:
             mission.boundary, mission.core, mission.layers, mission.altitude_m, mission.faces
         )
     except CovernetError as exc:
-        text = str(exc)
-        key = (
-            "mission.core" if "core" in text else "mission.layers" if "layers" in text else "mission.boundary"
-        )
-        raise FleetFileError(f"{path}: {key}: {text}") from None
+        part = exc.part if isinstance(exc, GeometryError) else "boundary"
+        raise FleetFileError(f"{path}: mission.{part}: {exc}") from None
 
 
 def _port(t: _Table, key: str, default: int) -> int:

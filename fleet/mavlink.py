@@ -82,6 +82,21 @@ class _Codec(mavlink2.MAVLink):
         return True
 
 
+class _Sink:
+    """The file pymavlink's send() writes to: it keeps the last packet for the caller, who owns
+    the socket (this transport is sans-IO)."""
+
+    def __init__(self) -> None:
+        self._packet = b""
+
+    def write(self, packet: bytes) -> None:
+        self._packet = packet
+
+    def take(self) -> bytes:
+        packet, self._packet = self._packet, b""
+        return packet
+
+
 class MavLink:
     """One end of a MAVLink 2 link.
 
@@ -95,9 +110,11 @@ class MavLink:
     def __init__(
         self, system_id: int, component_id: int = 1, signing_key: bytes | None = None, link_id: int = 0
     ) -> None:
-        self.mav = _Codec(None, srcSystem=system_id, srcComponent=component_id)
-        self.mav.robust_parsing = True
+        self._sink = _Sink()
+        #: the sending end (sequence, counters, signing); parsing has its own, see feed()
+        self.mav = _Codec(self._sink, srcSystem=system_id, srcComponent=component_id)
         self.stats = LinkStats()
+        self._rx = self._parser()
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError("a MAVLink 2 signing key has 32 bytes")
@@ -143,7 +160,7 @@ class MavLink:
                 return []
         out = []
         try:
-            msgs = self.mav.parse_buffer(datagram) or []
+            msgs = self._rx.parse_buffer(datagram) or []
         except Exception:
             msgs = []
             self.stats.bad_data += 1
@@ -162,13 +179,18 @@ class MavLink:
                 self.stats.by_type[kind] = self.stats.by_type.get(kind, 0) + 1
         if stream:
             return out
-        if len(self.mav.buf) > self.mav.buf_index:
+        if self._rx.buf_len() > 0:
+            # UDP datagrams are self-contained: a partial packet must not swallow the next one
             self.stats.truncated += 1
-        # UDP datagrams are self-contained: a partial packet must not swallow the next one
-        self.mav.buf = bytearray()
-        self.mav.buf_index = 0
-        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            self._rx = self._parser()
         return out
+
+    def _parser(self) -> _Codec:
+        """A fresh parser that checks signatures against this end's signing state."""
+        rx = _Codec(None, srcSystem=self.mav.srcSystem, srcComponent=self.mav.srcComponent)
+        rx.robust_parsing = True
+        rx.signing = self.mav.signing
+        return rx
 
     def pack(self, msg) -> bytes:
         """Encode a message (with this end's next sequence number, signed if the link is)."""
@@ -176,9 +198,6 @@ class MavLink:
         if signing.sign_outgoing:
             # the timestamp follows the wall clock (mavlink.io), never behind what was sent
             signing.timestamp = max(signing.timestamp, signing_timestamp())
-        buf = msg.pack(self.mav)
-        # pymavlink advances the sequence in send(), which this sans-IO transport never calls
-        self.mav.seq = (self.mav.seq + 1) % 256
-        self.mav.total_packets_sent += 1
-        self.mav.total_bytes_sent += len(buf)
-        return buf
+        # send() packs, advances the sequence and counts; the sink hands the bytes back
+        self.mav.send(msg)
+        return self._sink.take()

@@ -15,6 +15,7 @@ import os
 import selectors
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,11 +28,20 @@ from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import MAX_FLEET_FILE_BYTES, Fleet
 from fleet.ids import ids_text, parse_agent_id
+from fleet.states import (
+    COVERING_STATUSES,
+    FLYING_STATUSES,
+    BridgeStatus,
+    BringupStage,
+    CopterMode,
+    MissionPhase,
+    mode_name,
+)
 from gcs import report
 from gcs.braking import ANSWER_WAIT_S, BRAKING_PARAM, braking_report, braking_warnings
 from gcs.mission import mission_for, plan_for
 from gcs.recorder import FlightRecorder
-from gcs.vehicles import GUIDED, LAND, RTL, TAKEOFF, M, VehicleLinks, mode_name
+from gcs.vehicles import TAKEOFF, M, VehicleLinks
 
 log = logging.getLogger(__name__)
 
@@ -50,17 +60,17 @@ INBOX_RING = 8192
 
 @dataclass(frozen=True)
 class Stage:
-    name: str
+    name: BringupStage
     timeout_s: float
 
 
 STAGES = (
-    Stage("probe", 3.0),
-    Stage("links", 120.0),
-    Stage("guided", 20.0),
-    Stage("arm", 20.0),
-    Stage("takeoff", 60.0),
-    Stage("coverage", 20.0),
+    Stage(BringupStage.PROBE, 3.0),
+    Stage(BringupStage.LINKS, 120.0),
+    Stage(BringupStage.GUIDED, 20.0),
+    Stage(BringupStage.ARM, 20.0),
+    Stage(BringupStage.TAKEOFF, 60.0),
+    Stage(BringupStage.COVERAGE, 20.0),
 )
 
 
@@ -109,7 +119,7 @@ class GroundStation:
         self.recorder = recorder
         self._sim_now_s = 0.0
         self.plan: Plan = plan_for(fleet, targets)
-        self.mission = self._mission(version=1, phase="standby")
+        self.mission = self._mission(version=1, phase=MissionPhase.STANDBY)
         if recorder is not None:
             recorder.plan(0, self.plan, targets)
         self.vehicles = VehicleLinks(
@@ -126,6 +136,15 @@ class GroundStation:
         self.events: list[dict] = []
         self.rejected = 0
         self.stage_index = 0
+        #: each bring-up stage's check: the vehicles still late (None: not over yet)
+        self._late_in: dict[BringupStage, Callable[[float, Stage], list[int] | None]] = {
+            BringupStage.PROBE: self._late_probe,
+            BringupStage.LINKS: self._late_links,
+            BringupStage.GUIDED: self._late_guided,
+            BringupStage.ARM: self._late_arm,
+            BringupStage.TAKEOFF: self._late_takeoff,
+            BringupStage.COVERAGE: self._late_coverage,
+        }
         self.stage_started = time.time()
         self.stage_failed: str | None = None
         self.coverage_start_sim_s: float | None = None
@@ -169,7 +188,7 @@ class GroundStation:
         self._report_plan()
         if not bring_up:
             self.stage_index = len(STAGES)
-            self.mission = self.mission.with_phase("coverage")
+            self.mission = self.mission.with_phase(MissionPhase.COVERAGE)
             self.publish_mission()
 
     # ------------------------------------------------------------------------------ mission
@@ -349,19 +368,19 @@ class GroundStation:
         if verb == "update":
             return self._update_from(payload)
         if verb == "hold":
-            self.set_phase("hold", "operator")
+            self.set_phase(MissionPhase.HOLD, "operator")
         elif verb == "resume":
-            self.set_phase("coverage", "operator")
+            self.set_phase(MissionPhase.COVERAGE, "operator")
         elif verb == "land":
             self.land_all("operator")
         elif verb == "rtl":
-            self.set_phase("rtl", "operator")
+            self.set_phase(MissionPhase.RTL, "operator")
             for k in range(len(self.vehicles.views)):
-                self.vehicles.set_mode(k, RTL)
+                self.vehicles.set_mode(k, CopterMode.RTL)
         elif verb == "start":
             if self.stage_index < len(STAGES):
                 return {"ok": False, "error": f"the fleet is still in stage {STAGES[self.stage_index].name}"}
-            self.set_phase("coverage", "operator")
+            self.set_phase(MissionPhase.COVERAGE, "operator")
         else:
             return {"ok": False, "error": f"unknown command {verb!r}"}
         return {"ok": True, "phase": self.mission.phase}
@@ -394,9 +413,9 @@ class GroundStation:
         return {"ok": True, "phase": self.mission.phase, "version": self.mission.version}
 
     def land_all(self, why: str) -> None:
-        self.set_phase("land", why)
+        self.set_phase(MissionPhase.LAND, why)
         for k in range(len(self.vehicles.views)):
-            self.vehicles.set_mode(k, LAND)
+            self.vehicles.set_mode(k, CopterMode.LAND)
 
     def sim_time_s(self) -> float:
         times = [v.sim_time_s for v in self.vehicles.views if v.pos_m is not None]
@@ -424,7 +443,7 @@ class GroundStation:
         if (
             self.stage_index < len(STAGES)
             and self.stage_failed is None
-            and self.mission.phase not in ("land", "rtl")
+            and self.mission.phase not in (MissionPhase.LAND, MissionPhase.RTL)
         ):
             self._advance(now)
         self._watch_braking(now)
@@ -465,45 +484,55 @@ class GroundStation:
 
     # ------------------------------------------------------------------------- bring-up
 
+    def _late_probe(self, now: float, stage: Stage) -> list[int] | None:
+        return [] if self._probe(now, stage) else None
+
+    def _late_links(self, now: float, stage: Stage) -> list[int]:
+        views = self.vehicles.views
+        late = [v.agent_id for v in views if not v.alive(now) or v.pos_m is None]
+        return late + [
+            a for a in range(1, len(views) + 1) if a not in self.alive_bridges or a not in self.states
+        ]
+
+    def _late_guided(self, now: float, stage: Stage) -> list[int]:
+        late = [v.agent_id for v in self.vehicles.views if v.mode != CopterMode.GUIDED]
+        self._resend(late, lambda k: self.vehicles.set_mode(k, CopterMode.GUIDED), now)
+        return late
+
+    def _late_arm(self, now: float, stage: Stage) -> list[int]:
+        late = [v.agent_id for v in self.vehicles.views if not v.armed]
+        self._resend(late, self.vehicles.arm, now)
+        return late
+
+    def _late_takeoff(self, now: float, stage: Stage) -> list[int]:
+        views, alt = self.vehicles.views, self.fleet.mission.altitude_m
+        late = [v.agent_id for v in views if v.pos_m is None or abs(v.pos_m[2] - alt) > 0.3]
+        # not landed_state alone: it flickers while motors spool on the ground
+        climbing = {
+            v.agent_id
+            for v in views
+            if v.acks.get(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
+            or v.landed_state == TAKEOFF
+            or (v.pos_m is not None and v.pos_m[2] > 0.5)
+        }
+        self._resend([a for a in late if a not in climbing], lambda k: self.vehicles.takeoff(k, alt), now)
+        return late
+
+    def _late_coverage(self, now: float, stage: Stage) -> list[int]:
+        self.set_phase(MissionPhase.COVERAGE, "fleet at mission altitude")
+        if self.coverage_start_sim_s is None:
+            self.coverage_start_sim_s = self.sim_time_s()
+        return [
+            a
+            for a in range(1, len(self.vehicles.views) + 1)
+            if self.states.get(a) is None or self.states[a].status != BridgeStatus.ACTIVE
+        ]
+
     def _advance(self, now: float) -> None:
         stage = STAGES[self.stage_index]
-        views = self.vehicles.views
-        alt = self.fleet.mission.altitude_m
-        if stage.name == "probe":
-            if not self._probe(now, stage):
-                return
-            late = []
-        elif stage.name == "links":
-            late = [v.agent_id for v in views if not v.alive(now) or v.pos_m is None]
-            late += [
-                a for a in range(1, len(views) + 1) if a not in self.alive_bridges or a not in self.states
-            ]
-        elif stage.name == "guided":
-            late = [v.agent_id for v in views if v.mode != GUIDED]
-            self._resend(late, lambda k: self.vehicles.set_mode(k, GUIDED), now)
-        elif stage.name == "arm":
-            late = [v.agent_id for v in views if not v.armed]
-            self._resend(late, self.vehicles.arm, now)
-        elif stage.name == "takeoff":
-            late = [v.agent_id for v in views if v.pos_m is None or abs(v.pos_m[2] - alt) > 0.3]
-            # not landed_state alone: it flickers while motors spool on the ground
-            climbing = {
-                v.agent_id
-                for v in views
-                if v.acks.get(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
-                or v.landed_state == TAKEOFF
-                or (v.pos_m is not None and v.pos_m[2] > 0.5)
-            }
-            self._resend([a for a in late if a not in climbing], lambda k: self.vehicles.takeoff(k, alt), now)
-        else:  # coverage
-            self.set_phase("coverage", "fleet at mission altitude")
-            if self.coverage_start_sim_s is None:
-                self.coverage_start_sim_s = self.sim_time_s()
-            late = [
-                a
-                for a in range(1, len(views) + 1)
-                if self.states.get(a) is None or self.states[a].status != "active"
-            ]
+        late = self._late_in[stage.name](now, stage)
+        if late is None:
+            return
         if not late:
             self.event("stage", f"{stage.name} done in {now - self.stage_started:.1f} s")
             self.stage_index += 1
@@ -519,7 +548,7 @@ class GroundStation:
         """A stage's timeout in wall seconds: the vehicles' stages (GUIDED, arming, takeoff,
         coverage start) take simulated time, so a fleet simulated slower than real time gets
         proportionally longer; starting processes and links is wall time."""
-        if stage.name in ("probe", "links"):
+        if stage.name in (BringupStage.PROBE, BringupStage.LINKS):
             return stage.timeout_s
         return stage.timeout_s / min(self.time_scale, 1.0)
 
@@ -527,18 +556,18 @@ class GroundStation:
         """Is the fleet already flying a mission (a restarted gcs)? Bridges that have one
         publish their states; then this gcs takes the fleet over where it is, with a newer
         mission version, instead of bringing it up again. Returns True when the probe is over."""
-        flying = [
-            s
-            for s in self.states.values()
-            if s.version >= 1 and s.status in ("active", "hold", "standby", "gcs-lost")
-        ]
+        flying = [s for s in self.states.values() if s.version >= 1 and s.status in FLYING_STATUSES]
         if not flying and now - self.stage_started < stage.timeout_s:
             return False
         if flying and len(flying) < len(self.vehicles.views) and now - self.stage_started < 1.5:
             return False  # a moment more to hear every bridge
         if flying:
             version = max(s.version for s in flying) + 1
-            phase = "coverage" if any(s.status in ("active", "gcs-lost") for s in flying) else "hold"
+            phase = (
+                MissionPhase.COVERAGE
+                if any(s.status in COVERING_STATUSES for s in flying)
+                else MissionPhase.HOLD
+            )
             self.mission = self._mission(version, phase)
             self.event(
                 "probe",
@@ -585,7 +614,7 @@ class GroundStation:
         if self.coverage_start_sim_s is None:
             return
         self.record.add(sim - self.coverage_start_sim_s, pos, sp)
-        if self.mission.phase != "coverage" or np.isnan(pos).any() or np.isnan(sp).any():
+        if self.mission.phase != MissionPhase.COVERAGE or np.isnan(pos).any() or np.isnan(sp).any():
             self._settled_since = None
             return
         err = np.linalg.norm(pos - sp, axis=1).max()

@@ -40,6 +40,7 @@ from fleet import keys
 from fleet.codecs import AgentState, CodecError
 from fleet.fleetfile import Fleet, load
 from fleet.mavconn import MavConnection
+from fleet.states import BridgeStatus
 from fleet.zsession import open_client
 from gcs import report
 from gcs.live import BRIDGE_NICE, Children, _busy_ports, _on_signals
@@ -237,7 +238,7 @@ class Drill:
             and s["stage"] == "flying"
             and all(
                 r["armed"]
-                and r["bridge"] == "active"
+                and r["bridge"] == BridgeStatus.ACTIVE
                 and r["to_plan_m"] is not None
                 and r["to_plan_m"] < NEAR_PLAN_M
                 for r in s["agents"]
@@ -343,7 +344,7 @@ class Drill:
             return (
                 bool(rows)
                 and rows[a]["bridge"] in ("gone", "stale")
-                and all(rows[d]["bridge"] == "hold" for d in descendants)
+                and all(rows[d]["bridge"] == BridgeStatus.HOLD for d in descendants)
             )
 
         r.detected_s = round(self.wait("the gcs to report the bridge gone", reported, 20.0, ("victim",)), 2)
@@ -358,7 +359,7 @@ class Drill:
         self._kill("gcs")
         time.sleep(5.0)
         states = dict(self.watch.states)
-        want = "gcs-lost" if policy == "hold" else "active"
+        want = BridgeStatus.GCS_LOST if policy == "hold" else BridgeStatus.ACTIVE
         wrong = [a for a, st in states.items() if st.status != want]
         if wrong:
             raise DrillError(f"without a gcs, agents {wrong[:8]} report other than {want!r}")
@@ -394,7 +395,7 @@ class Drill:
             return (
                 bool(rows)
                 and rows[a]["link"] == "lost"
-                and all(rows[d]["bridge"] == "hold" for d in listeners)
+                and all(rows[d]["bridge"] == BridgeStatus.HOLD for d in listeners)
             )
 
         r.detected_s = round(self.wait("the vehicle reported lost", reported, 10.0), 2)

@@ -4,7 +4,8 @@ Foxglove's well-known messages.
 Every channel of a log is JSON-encoded (message encoding ``json``) with a JSON schema (schema
 encoding ``jsonschema``). Foxglove's schemas are vendored in ``gcs/schemas/foxglove`` (see its
 README) and keep their exact names (``foxglove.SceneUpdate`` ...), so Foxglove opens a log with a
-3-D view, a map and a log panel and no custom setup; ours are in ``gcs/schemas/covernet``;
+3-D view, a map and a log panel and no custom setup; ours are generated from the messages'
+definitions (:mod:`fleet.schemas`);
 ``mavlink.<MESSAGE>`` schemas are derived from pymavlink's generated message classes.
 
 Positions are in the map frame (x east, y north, z up, metres), the 3-D panel's root frame
@@ -18,6 +19,8 @@ import json
 import math
 from importlib import resources
 from typing import Any
+
+from fleet import schemas
 
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
@@ -81,6 +84,8 @@ def schema_bytes(name: str) -> bytes:
     family, _, short = name.partition(".")
     if family not in ("foxglove", "covernet") or name not in FOXGLOVE_SCHEMAS + COVERNET_SCHEMAS:
         raise KeyError(f"no vendored schema named {name!r}")
+    if name in schemas.GENERATED_SCHEMAS:
+        return schemas.json_schema(name)
     return (resources.files("gcs") / "schemas" / family / f"{short}.json").read_bytes()
 
 

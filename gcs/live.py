@@ -22,6 +22,7 @@ from covernet.targets import write_csv
 from fleet import keys, zsession
 from fleet.codecs import TIME_SCALE_RANGE
 from fleet.fleetfile import Fleet, load
+from fleet.states import BridgeStatus
 from fleet.zsession import ZenohUnavailableError, open_client, router_config
 from gcs import credentials, report
 from gcs.braking import braking_warnings
@@ -87,7 +88,7 @@ def _on_signals(handler) -> None:
 def _print_status(gs: GroundStation) -> None:
     s = gs.status()
     rows = s["agents"]
-    active = sum(1 for r in rows if r["bridge"] == "active")
+    active = sum(1 for r in rows if r["bridge"] == BridgeStatus.ACTIVE)
     errs = [r["to_plan_m"] for r in rows if r["to_plan_m"] is not None]
     print(
         f"[{s['sim_time_s']:8.1f} s] stage {s['stage']:<9} phase {s['phase']:<8} "

@@ -14,28 +14,32 @@ from __future__ import annotations
 import os
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, BinaryIO, NamedTuple
 
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
+    AttachmentIndex,
     Channel,
     Chunk,
+    ChunkIndex,
     DataEnd,
     Footer,
     Header,
     Message,
     Metadata,
+    MetadataIndex,
     Schema,
     Statistics,
+    SummaryOffset,
 )
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import breakup_chunk, read_magic
 from mcap.writer import CompressionType, Writer
 
 from gcs.progress import Progress
@@ -56,16 +60,57 @@ class _Skipped:
 _SKIPPED = _Skipped()
 
 
-class _StreamReader(StreamReader):
-    """mcap's stream reader, skipping the message index records (16 bytes per message, which a
-    linear scan does not use) instead of parsing them."""
+#: The record classes a linear scan parses (message indexes are read past: 16 bytes per
+#: message that a scan does not use; unknown records are skipped, as the spec says).
+_READERS: dict[int, Callable[[ReadDataStream], Any]] = {
+    Opcode.HEADER: Header.read,
+    Opcode.FOOTER: Footer.read,
+    Opcode.SCHEMA: Schema.read,
+    Opcode.CHANNEL: Channel.read,
+    Opcode.CHUNK: Chunk.read,
+    Opcode.CHUNK_INDEX: ChunkIndex.read,
+    Opcode.ATTACHMENT: Attachment.read,
+    Opcode.ATTACHMENT_INDEX: AttachmentIndex.read,
+    Opcode.STATISTICS: Statistics.read,
+    Opcode.METADATA: Metadata.read,
+    Opcode.METADATA_INDEX: MetadataIndex.read,
+    Opcode.SUMMARY_OFFSET: SummaryOffset.read,
+    Opcode.DATA_END: DataEnd.read,
+}
 
-    def _read_record(self, opcode: int, length: int):
-        if opcode == Opcode.MESSAGE_INDEX:
-            if len(self._stream.read(length)) != length:
-                raise EOFError("the file ends inside a message index")
-            return _SKIPPED
-        return super()._read_record(opcode, length)
+
+def _records(f: BinaryIO, size_limit: int, skip_magic: bool = False) -> Iterator[Any]:
+    """The top-level records of an MCAP file from its current offset, up to the footer, parsed
+    by mcap's record classes (a top-level message, which our writer never makes, is skipped).
+
+    Raises:
+        Exception: whatever a cut or damaged record raises (the caller resumes or truncates).
+    """
+    stream = ReadDataStream(f)
+    if not skip_magic:
+        read_magic(stream)
+    while True:
+        opcode, length = stream.read1(), stream.read8()
+        if length > size_limit:
+            raise ValueError(f"a record of {length} bytes, longer than the file")
+        read = _READERS.get(opcode)
+        if read is None:
+            if len(stream.read(length)) != length:
+                raise EOFError("the file ends inside a record")
+            if opcode == Opcode.MESSAGE_INDEX:
+                yield _SKIPPED
+            continue
+        start = stream.count
+        record = read(stream)
+        padding = length - (stream.count - start)
+        if padding < 0:
+            raise ValueError("a record longer than its length says")
+        if padding and len(stream.read(padding)) != padding:
+            raise EOFError("the file ends inside a record")
+        yield record
+        if isinstance(record, Footer):
+            read_magic(stream)
+            return
 
 
 def _chunk_records(chunk: Chunk, as_messages: bool) -> list:
@@ -370,8 +415,7 @@ class LogScan:
         good = 0
         data_end = False
         with open(self.path, "rb") as f:
-            reader = _StreamReader(f, emit_chunks=True, record_size_limit=max(1024, self.size_bytes))
-            records = reader.records
+            records = _records(f, max(1024, self.size_bytes))
             while True:
                 try:
                     record = next(records)
@@ -382,10 +426,7 @@ class LogScan:
                     if resume is not None:
                         self.corruptions.append(Corruption(good, resume, _reason(exc)))
                         f.seek(resume)
-                        reader = _StreamReader(
-                            f, skip_magic=True, emit_chunks=True, record_size_limit=max(1024, self.size_bytes)
-                        )
-                        records = reader.records
+                        records = _records(f, max(1024, self.size_bytes), skip_magic=True)
                         good = resume
                         continue
                     self.truncation = Truncation(

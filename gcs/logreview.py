@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from covernet import metrics
@@ -37,7 +38,9 @@ from covernet.network import ROLE_FOLLOWER, Network, build_network
 from covernet.planning import Plan
 from covernet.simulate import Flight
 from covernet.targets import Targets
-from fleet.codecs import CodecError, Mission
+from fleet import logmessages
+from fleet.codecs import AgentState, CodecError, Coverage, Mission
+from fleet.states import BridgeStatus, MissionPhase
 from gcs import logread, plots, report
 from gcs.logread import LogError, LogScan
 from gcs.offline import PAPER_AGENTS, PAPER_WEIGHTS_AGENT, agent_ids
@@ -52,12 +55,6 @@ _FAR_M = 1.0e7
 _STATE_CODES = {name: code for code, name in STATE_NAMES.items()}
 _MAV_HEADER = re.compile(rb'^\{"agent_id":(\d+),"system_id":(\d+),"component_id":(\d+),"seq":(\d+),')
 _SETPOINT_MSG = "SET_POSITION_TARGET_LOCAL_NED"
-#: AgentState.encode()'s fixed layout (fleet/codecs.py), read without a JSON parse; anything
-#: else falls back to json.loads.
-_STATE = re.compile(
-    rb'^\{"id":(\d+),"v":-?\d+,"t":[^,]+,"wall":([^,]+),"pos":\[([^,\]]+),([^,\]]+),([^,\]]+)\],'
-    rb'"vel":\[[^\]]*\],"status":"([^"\\]*)"\}$'
-)
 
 
 # ------------------------------------------------------------------------------- the model
@@ -167,7 +164,7 @@ class FlightLog:
             if kind == COVERAGE_START:
                 return t, "event"
         for t, m in self.missions:
-            if m.phase == "coverage":
+            if m.phase == MissionPhase.COVERAGE:
                 return t, "mission"
         firsts = [s.t_ns[0] for s in self.states.values() if len(s.t_ns)]
         return (min(firsts) if firsts else (self.scan.first_log_time_ns or 0)), "log-start"
@@ -221,7 +218,7 @@ def load(path: str | Path, progress: bool = False, links: bool = True) -> Flight
         log.topics[entry.topic] += 1
         try:
             _decode(log, kind, entry.log_time_ns, entry.data, links)
-        except (ValueError, KeyError, TypeError, IndexError, CodecError, CovernetError):
+        except (ValueError, KeyError, TypeError, IndexError, CodecError, CovernetError, msgspec.MsgspecError):
             log.undecodable += 1
     if log is None:
         scan_meta = scan.metadata  # a log with metadata but no message
@@ -292,22 +289,9 @@ def _classify(topic: str) -> tuple[str, str]:
 def _decode(log: FlightLog, kind: tuple[str, str], t: int, data: bytes, links: bool) -> None:
     what, msgname = kind
     if what == "state":
-        m = _STATE.match(data)
-        if m is not None:
-            g = m.groups()
-            agent, wall, x, y, z, status = (
-                int(g[0]),
-                float(g[1]),
-                float(g[2]),
-                float(g[3]),
-                float(g[4]),
-                g[5].decode(),
-            )
-        else:
-            d = json.loads(data)
-            p = d["pos"]
-            agent, wall, status = int(d["id"]), float(d.get("wall", 0.0)), str(d.get("status", ""))
-            x, y, z = float(p[0]), float(p[1]), float(p[2])
+        state = AgentState.decode(data)
+        agent, wall, status = state.agent_id, state.wall_time_s, state.status
+        x, y, z = state.pos_m
         s = log.states.get(agent)
         if s is None:
             s = log.states[agent] = StateSeries()
@@ -320,25 +304,24 @@ def _decode(log: FlightLog, kind: tuple[str, str], t: int, data: bytes, links: b
         s.wall_last = wall
         s.statuses[status] += 1
     elif what == "coverage":
-        d = json.loads(data)
-        agent = int(d["id"])
+        cov = Coverage.decode(data)
+        agent = cov.agent_id
         c = log.coverage.get(agent)
         net = log.network
         nbrs = net.neighbours_of(agent) if net is not None and 1 <= agent <= net.n_agents else ()
         if c is None:
             c = log.coverage[agent] = CoverageSeries(weights=[array("d") for _ in nbrs])
-        w = d.get("weights", {})
         for slot, j in enumerate(nbrs):
-            c.weights[slot].append(float(w.get(str(j), math.nan)))
-        sp = d["setpoint"]
+            c.weights[slot].append(cov.weights.get(j, math.nan))
+        sp = cov.setpoint_m
         c.t_ns.append(t)
-        c.sx.append(float(sp[0]))
-        c.sy.append(float(sp[1]))
-        c.sz.append(float(sp[2]))
-        c.zone_count.append(int(d.get("zone_count", 0)))
-        c.sent.append(int(d.get("sent", 0)))
-        c.zone_state.append(_STATE_CODES.get(d.get("zone_state", ""), -1))
-        c.statuses[d.get("status", "")] += 1
+        c.sx.append(sp[0])
+        c.sy.append(sp[1])
+        c.sz.append(sp[2])
+        c.zone_count.append(cov.zone_count)
+        c.sent.append(cov.setpoints_sent)
+        c.zone_state.append(_STATE_CODES.get(cov.zone_state, -1))
+        c.statuses[cov.status] += 1
     elif what.startswith("mavlink_"):
         if not links:
             return
@@ -363,14 +346,13 @@ def _decode(log: FlightLog, kind: tuple[str, str], t: int, data: bytes, links: b
     elif what == "plan":
         log.plans.append((t, json.loads(data)))
     elif what == "targets":
-        d = json.loads(data)
-        rows = d["targets"]
-        pos = np.array([(r["x"], r["y"], r["z"]) for r in rows], dtype=float)
-        inten = np.array([r["intensity"] for r in rows], dtype=float)
-        log.targets = Targets(pos, inten, name=str(d.get("source", "")))
+        doc = logmessages.decode_targets(data)
+        pos = np.array([(r.x, r.y, r.z) for r in doc.targets], dtype=float)
+        inten = np.array([r.intensity for r in doc.targets], dtype=float)
+        log.targets = Targets(pos, inten, name=doc.source)
     elif what == "event":
-        d = json.loads(data)
-        log.events.append((t, str(d["kind"]), str(d["text"])))
+        event = logmessages.decode_event(data)
+        log.events.append((t, event.kind, event.text))
 
 
 # ------------------------------------------------------------------------ on one time grid
@@ -608,7 +590,7 @@ def _link_entry(log: FlightLog, agent: int, t0_ns: int) -> dict[str, Any]:
         out["setpoint_rate_hz"] = out["coverage_rate_hz"]
         out["setpoint_source"] = "coverage" if cov else None
     statuses = (st.statuses if st else Counter()) + (cov.statuses if cov else Counter())
-    out["link_lost_reports"] = statuses.get("link-lost", 0)
+    out["link_lost_reports"] = statuses.get(BridgeStatus.LINK_LOST, 0)
     if st is not None and len(st.t_ns) > 1:
         out["longest_state_gap_s"] = _r(float(np.diff(np.frombuffer(st.t_ns, dtype=np.int64)).max()) / 1e9, 6)
     if link is not None:

@@ -54,6 +54,8 @@ from covernet.targets import Targets
 from fleet import frames
 from fleet.codecs import AgentState, Coverage, Mission
 from fleet.fleetfile import Fleet
+from fleet.logmessages import Event, PlanAgent, PlanMessage, TargetRow, TargetsMessage
+from fleet.states import BridgeStatus, MissionPhase, ZoneState
 from gcs import foxglove as fx
 from gcs import report
 from gcs.mission import mission_for
@@ -132,15 +134,12 @@ class FlightRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")  # closed by close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._end_chunk = getattr(self._writer, "_Writer__finalize_chunk", None)
         self._writer.start(profile="", library="covernet-fleet gcs.recorder")
         self._write_fleet_info()
         self._flush_all()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if flush_interval_s > 0:
-            if self._end_chunk is None:
-                log.warning("this mcap version cannot end a chunk early: a crash may lose up to a chunk")
             self._thread = threading.Thread(
                 target=self._flush_loop, args=(float(flush_interval_s),), name="mcap-flush", daemon=True
             )
@@ -155,7 +154,7 @@ class FlightRecorder:
             self._write("/mission", "covernet.Mission", t_ns, mission.encode())
             self._static["/scene/mission"] = self._mission_scene(t_ns, mission)
             self._write("/scene/mission", fx.SCENE_UPDATE, t_ns, self._static["/scene/mission"])
-            if mission.phase == "coverage" and not self._coverage_started:
+            if mission.phase == MissionPhase.COVERAGE and not self._coverage_started:
                 self.event(t_ns, COVERAGE_START, f"mission version {mission.version} in phase coverage")
 
     def plan(self, t_ns: int, plan: Plan, targets: Targets) -> None:
@@ -166,14 +165,14 @@ class FlightRecorder:
                 "/ground_truth/plan",
                 "covernet.Plan",
                 t_ns,
-                fx.dumps(plan_document(plan)),
+                plan_document(plan).encode(),
                 {**_GROUND_TRUTH_META, "csv_rows": "agents"},
             )
             self._write(
                 "/ground_truth/targets",
                 "covernet.Targets",
                 t_ns,
-                fx.dumps(targets_document(targets)),
+                targets_document(targets).encode(),
                 {**_GROUND_TRUTH_META, "csv_rows": "targets"},
             )
             self._static["/scene/ground_truth"] = self._ground_truth_scene(t_ns, plan, targets)
@@ -221,7 +220,7 @@ class FlightRecorder:
                 if self._coverage_started:
                     kind = "coverage-restart"
                 self._coverage_started = True
-            self._write("/events", "covernet.Event", t_ns, fx.dumps({"kind": kind, "text": str(text)}))
+            self._write("/events", "covernet.Event", t_ns, Event(kind, str(text)).encode())
             level = fx.LOG_WARNING if any(w in kind for w in _WARNING_KINDS) else fx.LOG_INFO
             self._write("/log", fx.LOG, t_ns, fx.dumps(fx.log_message(t_ns, level, f"{kind}: {text}", "gcs")))
 
@@ -324,9 +323,7 @@ class FlightRecorder:
                 self._drop(f"flight log flush failed: {exc}", count=False)
 
     def _flush_all(self) -> None:
-        if self._end_chunk is not None:
-            self._end_chunk()
-        self._file.flush()
+        self._writer.flush()  # ends the chunk in progress and flushes the file
         self._dirty = False
 
     def _register_schema(self, name: str, data: bytes) -> int:
@@ -551,41 +548,42 @@ def network_table(fleet: Fleet) -> list[dict[str, Any]]:
     ]
 
 
-def plan_document(plan: Plan) -> dict[str, Any]:
+def plan_document(plan: Plan) -> PlanMessage:
     """The ``covernet.Plan`` message: desired positions and weights of every agent."""
     net = plan.network
     agents = []
     for a in range(1, net.n_agents + 1):
         role = net.role(a)
-        entry: dict[str, Any] = {
-            "id": a,
-            "role": role,
-            "layer": int(net.layer[a]),
-            "in_neighbours": list(net.neighbours_of(a)),
-            "desired_position": [float(c) for c in plan.position(a)],
-            "desired_weights": [],
-        }
+        weights: list[float] = []
+        count = state = None
         if role == ROLE_FOLLOWER:
             row = a - net.first_follower
-            entry["desired_weights"] = [float(w) for w in plan.desired_weights[row]]
-            entry["zone_target_count"] = int(plan.zone_counts[row])
-            entry["zone_state"] = str(plan.zone_state[row])
-        agents.append(entry)
-    return {
-        "known_to_agents": False,
-        "normalization": plan.normalization,
-        "min_desired_weight": float(plan.min_desired_weight) if len(plan.desired_weights) else 0.0,
-        "agents": agents,
-    }
+            weights = [float(w) for w in plan.desired_weights[row]]
+            count, state = int(plan.zone_counts[row]), str(plan.zone_state[row])
+        position = plan.position(a)
+        agents.append(
+            PlanAgent(
+                a,
+                role,
+                int(net.layer[a]),
+                [int(j) for j in net.neighbours_of(a)],
+                (float(position[0]), float(position[1]), float(position[2])),
+                weights,
+                count,
+                state,
+            )
+        )
+    min_weight = float(plan.min_desired_weight) if len(plan.desired_weights) else 0.0
+    return PlanMessage(False, plan.normalization, min_weight, agents)
 
 
-def targets_document(targets: Targets) -> dict[str, Any]:
+def targets_document(targets: Targets) -> TargetsMessage:
     """The ``covernet.Targets`` message: every target of the world."""
     rows = [
-        {"x": float(p[0]), "y": float(p[1]), "z": float(p[2]), "intensity": float(i)}
+        TargetRow(p[0], p[1], p[2], i)
         for p, i in zip(targets.positions.tolist(), targets.intensity.tolist(), strict=True)
     ]
-    return {"known_to_agents": False, "source": targets.name, "count": len(rows), "targets": rows}
+    return TargetsMessage(False, targets.name, len(rows), rows)
 
 
 # ---------------------------------------------------------------------- the dry run as a log
@@ -633,10 +631,15 @@ def record_dry_run(
             pos, v, sp = flight.positions[k].tolist(), vel[k].tolist(), flight.setpoints[k].tolist()
             for i in range(n):
                 rec.agent_state(
-                    t_ns, AgentState(i + 1, 1, t_s[k], wall, tuple(pos[i]), tuple(v[i]), "active")
+                    t_ns, AgentState(i + 1, 1, t_s[k], wall, tuple(pos[i]), tuple(v[i]), BridgeStatus.ACTIVE)
                 )
             for i in range(first - 1):
-                rec.coverage(t_ns, Coverage(i + 1, float(t_s[k]), {}, 0, "leader", tuple(sp[i]), "active"))
+                rec.coverage(
+                    t_ns,
+                    Coverage(
+                        i + 1, float(t_s[k]), {}, 0, ZoneState.LEADER, tuple(sp[i]), BridgeStatus.ACTIVE
+                    ),
+                )
             w = flight.weights[k].tolist()
             counts = flight.zone_counts[k].tolist()
             states = flight.zone_state[k].tolist()
@@ -650,7 +653,7 @@ def record_dry_run(
                         int(counts[row]),
                         STATE_NAMES.get(int(states[row]), "ok"),
                         tuple(sp[first - 1 + row]),
-                        "active",
+                        BridgeStatus.ACTIVE,
                     ),
                 )
             rec.fleet_snapshot(t_ns, flight.positions[k], flight.setpoints[k])

@@ -16,11 +16,11 @@ from fleet import frames
 from fleet.fleetfile import Fleet
 from fleet.mavconn import MavConnection
 from fleet.simpace import heartbeat_period_wall_s
+from fleet.states import mode_name
 
 M = mavlink2
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = M.MAV_COMP_ID_MISSIONPLANNER  # 190
-GUIDED, RTL, LAND = 4, 6, 9
 TAKEOFF = M.MAV_LANDED_STATE_TAKEOFF
 IN_AIR = M.MAV_LANDED_STATE_IN_AIR
 #: What the gcs reads of each vehicle's telemetry; the rest is skipped unparsed.
@@ -224,13 +224,6 @@ class VehicleLinks:
     def close(self) -> None:
         for link in self.links:
             link.close()
-
-
-def mode_name(mode: int) -> str:
-    """ArduCopter's name of a custom mode number (the number itself when unknown)."""
-    return {0: "STABILIZE", 2: "ALT_HOLD", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 17: "BRAKE"}.get(
-        mode, str(mode)
-    )
 
 
 def wall() -> float:

@@ -16,26 +16,20 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from covernet.shaping import shape
+from fleet.states import CopterMode
 from sitl.params import ParamTable
 
-STABILIZE = mavlink2.COPTER_MODE_STABILIZE
-ALT_HOLD = mavlink2.COPTER_MODE_ALT_HOLD
-AUTO = mavlink2.COPTER_MODE_AUTO
-GUIDED = mavlink2.COPTER_MODE_GUIDED
-LOITER = mavlink2.COPTER_MODE_LOITER
-RTL = mavlink2.COPTER_MODE_RTL
-LAND = mavlink2.COPTER_MODE_LAND
-BRAKE = mavlink2.COPTER_MODE_BRAKE
+STABILIZE, ALT_HOLD, AUTO, GUIDED = (
+    CopterMode.STABILIZE,
+    CopterMode.ALT_HOLD,
+    CopterMode.AUTO,
+    CopterMode.GUIDED,
+)
+LOITER, RTL, LAND, BRAKE = CopterMode.LOITER, CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE
 
-MODE_NAMES = {
-    STABILIZE: "STABILIZE",
-    ALT_HOLD: "ALT_HOLD",
-    GUIDED: "GUIDED",
-    LOITER: "LOITER",
-    RTL: "RTL",
-    LAND: "LAND",
-    BRAKE: "BRAKE",
-}
+#: The modes the sitl flies (AUTO is known, for refusing to arm in it, but not flown).
+SUPPORTED = (STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, BRAKE)
+MODE_NAMES = {m: m.name for m in SUPPORTED}
 SUPPORTED_MODES = frozenset(MODE_NAMES)
 #: ArduCopter refuses to arm in these (MAVSDK and MAVProxy were seen to rely on it).
 NO_ARM_MODES = frozenset({LAND, RTL, AUTO, BRAKE})

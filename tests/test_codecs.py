@@ -7,6 +7,7 @@ import json
 import math
 from dataclasses import replace
 
+import jsonschema
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,9 +15,18 @@ from hypothesis import strategies as st
 
 from covernet.separation import SeparationParams
 from fleet import keys
-from fleet.codecs import AgentState, CodecError, Coverage, Mission, Nearby, ZoneQuery, ZoneTargets
+from fleet.codecs import (
+    AgentState,
+    CodecError,
+    Coverage,
+    Mission,
+    Nearby,
+    ZoneQuery,
+    ZoneTargets,
+)
 from fleet.fleetfile import load
 from fleet.ids import MAX_AGENT_ID, parse_agent_id
+from fleet.schemas import json_schema
 from gcs.mission import mission_for
 
 HOSTILE = [
@@ -69,14 +79,14 @@ def test_round_trips() -> None:
         with pytest.raises(CodecError, match="ids"):
             Nearby.decode(payload)
     m = mission_for(load(), 3, "coverage")
-    assert m.separation == SeparationParams()
+    assert m.separation == SeparationParams(brake_m_s2=5.0)  # the default mission's
     assert Mission.decode(m.encode()) == m
     capped = replace(m, separation=SeparationParams(max_speed_m_s=3.5))
     assert Mission.decode(capped.encode()).separation.max_speed_m_s == 3.5
     # a mission from a gcs that does not know the cap yet flies without one
     doc = json.loads(m.encode())
     del doc["separation"]["max_speed_m_s"]
-    assert Mission.decode(json.dumps(doc).encode()).separation == SeparationParams()
+    assert Mission.decode(json.dumps(doc).encode()).separation == m.separation
     # the centroid's form travels with the mission (the plan's and the flight's are one)
     assert m.centroid == "weighted" and "centroid" not in json.loads(m.encode())
     counted = replace(m, centroid="count")
@@ -225,3 +235,46 @@ def test_a_report_is_only_believed_on_its_own_agent_s_key() -> None:
     for key in ("\u00b3", "9" * 5000, "+1", " 1"):  # the weight key that ended gcs up
         with pytest.raises(CodecError, match="weights"):
             Coverage.decode(cov.encode().replace(b'"1":', json.dumps(key).encode() + b":"))
+
+
+_GENERATED = {
+    Mission.decode: json.loads(json_schema("covernet.Mission")),
+    AgentState.decode: json.loads(json_schema("covernet.AgentState")),
+    Coverage.decode: json.loads(json_schema("covernet.Coverage")),
+}
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    which=st.sampled_from([i for i, (d, _) in enumerate(_VALID) if d in _GENERATED]),
+    path=st.lists(st.integers(0, 50), min_size=1, max_size=4),
+    value=_JSON,
+    key=_HOSTILE_KEYS,
+)
+def test_what_a_typed_decoder_accepts_its_generated_schema_accepts(
+    which: int, path: list[int], value: object, key: str
+) -> None:
+    """One definition: a message the fleet takes in (and so records) is valid by the JSON schema
+    its log channel carries, before and after a round trip."""
+    decode, doc = _VALID[which]
+    schema = _GENERATED[decode]
+    jsonschema.validate(doc, schema)
+    mutated = _mutate(doc, path, value, key)
+    try:
+        message = decode(json.dumps(mutated).encode())
+    except CodecError:
+        return
+    jsonschema.validate(mutated, schema)
+    jsonschema.validate(json.loads(message.encode()), schema)
+
+
+def test_generated_schemas_refuse_what_the_decoders_refuse() -> None:
+    state = json.loads(
+        AgentState(7, 2, 12.5, 1.7e9, (1.0, -2.0, 10.0), (0.1, 0.0, -0.2), "active", 3).encode()
+    )
+    schema = _GENERATED[AgentState.decode]
+    for field, bad in (("status", "flying"), ("id", 0), ("pos", [1.0, 2.0]), ("rej", -1), ("v", True)):
+        with pytest.raises(CodecError, match=field):
+            AgentState.decode(json.dumps({**state, field: bad}).encode())
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate({**state, field: bad}, schema)

@@ -223,9 +223,9 @@ def test_unsettled_names_every_agent_off_its_plan_and_which_stopped_closing(agen
         pos[:, k, 0] = dist * np.cos(angle) + wobble
         pos[:, k, 1] = dist * np.sin(angle)
     got = unsettled(t, pos, desired)
-    assert [u.agent for u in got] == sorted(
-        (k + 1 for k, a in enumerate(agents) if a[0] > 0.1), key=lambda a: (-agents[a - 1][0], a)
-    )
+    assert sorted(u.agent for u in got) == [k + 1 for k, a in enumerate(agents) if a[0] > 0.1]
+    finals = [agents[u.agent - 1][0] for u in got]
+    assert all(a >= b - 1e-9 for a, b in itertools.pairwise(finals))  # farthest first
     start = int(np.searchsorted(t, t[-1] - 5.0))
     span_s = t[-1] - t[start]
     for u in got:

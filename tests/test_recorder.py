@@ -138,7 +138,7 @@ def test_round_trip_of_every_record(tmp_path: Path, small: Fleet) -> None:
     ((_, doc),) = by_topic["/agents/coverage"]
     assert Coverage.decode(json.dumps(doc).encode()) == Coverage.decode(w["cov"].encode())
     ((_, plan_doc),) = by_topic["/ground_truth/plan"]
-    assert plan_doc == json.loads(json.dumps(plan_document(w["plan"])))
+    assert plan_doc == json.loads(plan_document(w["plan"]).encode())
     assert plan_doc["known_to_agents"] is False
     ((_, tg),) = by_topic["/ground_truth/targets"]
     assert tg["known_to_agents"] is False and tg["count"] == len(w["targets"])
