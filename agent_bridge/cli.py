@@ -33,7 +33,7 @@ def _pct(values: np.ndarray, q: float) -> str:
 
 def bridge_summary(b: Bridge) -> dict:
     """One bridge's counts and latency percentiles, for --stats-json and the exit log."""
-    st = b.stats
+    st = b.policy.stats
     lat = np.asarray(st.latency_ms)
     # due: every tick of the time in coverage at the tick's rate (a starved tick is a miss)
     span = (st.last_due_wall - st.first_due_wall) if st.first_due_wall is not None else 0.0
@@ -43,11 +43,11 @@ def bridge_summary(b: Bridge) -> dict:
         "setpoints": st.setpoints,
         "due": max(due, st.due),
         "active_wall_s": round(span, 3),
-        "decisions": b.stats.decisions,
-        "queries": b.stats.queries,
-        "stale_events": b.stats.stale_events,
-        "separation_acts": b.separation_acts,
-        "nearby_stale": b.nearby_stale,
+        "decisions": st.decisions,
+        "queries": st.queries,
+        "stale_events": st.stale_events,
+        "separation_acts": b.policy.separation_acts,
+        "nearby_stale": b.policy.nearby_stale,
         "mavlink_rejected": b.link.link.stats.rejected,
         "latency_ms_p50": float(np.percentile(lat, 50)) if len(lat) else None,
         "latency_ms_p99": float(np.percentile(lat, 99)) if len(lat) else None,
@@ -202,7 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         session.close()
         summary = [bridge_summary(b) for b in bridges]
         sent, due = sum(x["setpoints"] for x in summary), sum(x["due"] for x in summary)
-        lat = np.concatenate([np.asarray(b.stats.latency_ms) for b in bridges]) if bridges else np.zeros(0)
+        lat = (
+            np.concatenate([np.asarray(b.policy.stats.latency_ms) for b in bridges])
+            if bridges
+            else np.zeros(0)
+        )
         log.info(
             "stopped: %d setpoints of %d due (%d missed), latency p50 %s ms p99 %s ms, %d decisions, %d sensor queries, "
             "%d stale-neighbour holds, %d payloads rejected",

@@ -27,7 +27,6 @@ from agent_bridge.bridge import Bridge
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Mission, Nearby, ZoneQuery, ZoneTargets
 from fleet.simpace import WINDOW_S, level_scale, pace_level
-from fleet.states import MissionPhase
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +113,7 @@ class BridgeHost:
                 still.append((agent_id, query, replies))
             except zenoh.ZError:  # the query is over (answered or timed out)
                 if agent_id is not None:
-                    self.bridges[agent_id].query_pending_since = None
+                    self.bridges[agent_id].policy.query_pending_since = None
         self._queries = still
 
     def _newest_valid(self, sub, kind: str, handle, *args) -> None:
@@ -151,14 +150,14 @@ class BridgeHost:
         self._neighbour(AgentState.decode(payload, expected_id=agent_id), now)
 
     def _nearby_payload(self, payload: bytes, agent_id: int, now: float) -> None:
-        self.bridges[agent_id].on_nearby(Nearby.decode(payload, expected_id=agent_id), now)
+        self.bridges[agent_id].policy.on_nearby(Nearby.decode(payload, expected_id=agent_id), now)
 
     def _sensor_payload(self, payload: bytes, agent_id: int, query: ZoneQuery) -> None:
-        self.bridges[agent_id].on_sensor(query, ZoneTargets.decode(payload))
+        self.bridges[agent_id].policy.on_sensor(query, ZoneTargets.decode(payload))
 
     def _neighbour(self, state: AgentState, now: float) -> None:
         for b in self.bridges.values():
-            b.on_neighbour(state, now)
+            b.policy.on_neighbour(state, now)
 
     def _take_mission(self, mission: Mission) -> None:
         if self.fleet_name is not None and mission.fleet != self.fleet_name:
@@ -179,7 +178,7 @@ class BridgeHost:
         self._layer = mission_layers(mission)
         log.info("mission %s v%d phase %s", mission.fleet, mission.version, mission.phase)
         for b in self.bridges.values():
-            b.set_mission(mission)
+            b.policy.set_mission(mission)
         self._declare(mission)
 
     def _take_gcs_liveliness(self, now: float) -> None:
@@ -197,7 +196,7 @@ class BridgeHost:
         if not seen or alive == was_alive:
             return
         for b in self.bridges.values():
-            b.gcs_lost_wall = None if alive else now
+            b.policy.gcs_lost_wall = None if alive else now
         if alive:
             log.info("ground station alive")
         else:
@@ -205,7 +204,7 @@ class BridgeHost:
 
     def _declare(self, mission: Mission) -> None:
         """Subscribe to exactly the in-neighbours' states; publishers and liveliness tokens."""
-        wanted = {j for b in self.bridges.values() for j in b.in_neighbours}
+        wanted = {j for b in self.bridges.values() for j in b.policy.in_neighbours}
         for j in list(self._subscribers):
             if j not in wanted:
                 self._subscribers.pop(j).undeclare()
@@ -270,7 +269,7 @@ class BridgeHost:
         faster than the tick) is taken at once; a step down only LEVEL_HOLD_S after the last
         change: the pace answers the level, and processes that changed level often would tick
         out of phase."""
-        measured = [m for b in self.bridges.values() if (m := b.pace.measured()) is not None]
+        measured = [m for b in self.bridges.values() if (m := b.policy.pace.measured()) is not None]
         pace = statistics.median(measured) if measured else None
         level = pace_level(mission.time_scale, pace, self.pace_level)
         now = time.monotonic()
@@ -302,7 +301,7 @@ class BridgeHost:
         pending: dict[int, tuple[float, float]] = {}  # follower -> (first look, deadline)
         for b in self.bridges.values():
             b.service_link(now)
-            if b.spec is not None and b.spec.role == "follower":
+            if b.policy.spec is not None and b.policy.spec.role == "follower":
                 start = tick + (layer.get(b.agent_id, 1) - 1) * step
                 pending[b.agent_id] = (start + FIRST_LOOK_S, start + window)
         while publish or pending:
@@ -314,7 +313,7 @@ class BridgeHost:
                 pub = self._publishers.get(("state", b.agent_id))
                 if state is not None and pub is not None:
                     pub.put(state.encode())
-                if b.spec is None or b.spec.role != "follower":
+                if b.policy.spec is None or b.policy.spec.role != "follower":
                     self._decide(b, time.time())  # leaders need nobody's state
             looking = [a for a, (first, _) in pending.items() if first <= now]
             if looking:
@@ -322,7 +321,11 @@ class BridgeHost:
                 now = time.time()
                 for agent_id in looking:
                     b = self.bridges[agent_id]
-                    if now >= pending[agent_id][1] or b.spec is None or b.neighbours_fresh(tick):
+                    if (
+                        now >= pending[agent_id][1]
+                        or b.policy.spec is None
+                        or b.policy.neighbours_fresh(tick)
+                    ):
                         self._decide(b, now)
                         del pending[agent_id]
             wake = [max(first, now + POLL_S) for first, _ in pending.values()]
@@ -333,31 +336,26 @@ class BridgeHost:
         return False
 
     def _decide(self, b: Bridge, now: float) -> None:
-        setpoint, query = b.decide(now)
-        if setpoint is not None:  # covering or holding: never closer than the separation
-            setpoint = b.separated(setpoint, now)
-        if (
-            b.mission is not None
-            and b.mission.phase in (MissionPhase.COVERAGE, MissionPhase.HOLD)
-            and b.link_ok(now)
-        ):
-            st = b.stats
+        policy = b.policy
+        setpoint, query = policy.step(now)
+        if policy.setpoint_due(now):
+            st = policy.stats
             st.due += 1
             if st.last_due_wall is not None:  # the ticks due since the last, at this tick's rate
-                st.ticks_due += (now - st.last_due_wall) * b.mission.setpoint_rate_hz * self._scale
+                st.ticks_due += (now - st.last_due_wall) * policy.mission.setpoint_rate_hz * self._scale
             st.first_due_wall = now if st.first_due_wall is None else st.first_due_wall
             st.last_due_wall = now
         if setpoint is not None:
             b.send_setpoint(setpoint, now)
             pub = self._publishers.get(("coverage", b.agent_id))
             if pub is not None and (self._tick_count % COVERAGE_EVERY == b.agent_id % COVERAGE_EVERY):
-                pub.put(b.coverage(setpoint).encode())
+                pub.put(policy.coverage(setpoint).encode())
         if query is not None and self.mission is not None:
             replies = self.session.get(
                 keys.world_targets(self.mission.fleet),
                 zenoh.handlers.FifoChannel(4),
                 payload=query.encode(),
-                timeout=b.query_timeout_wall_s(),
+                timeout=policy.query_timeout_wall_s(),
             )
             self._queries.append((b.agent_id, query, replies))
 

@@ -728,7 +728,6 @@ class GroundStation:
         ok = ~np.isnan(pos).any(axis=(1, 2))
         t, pos = t[ok], pos[ok]
         err = metrics.max_error(pos, self.plan.desired_positions)
-        sep = metrics.min_separation(t, pos)
         final = pos[-1]
         dim = self.fleet.mission.dim
         return {
@@ -741,8 +740,7 @@ class GroundStation:
             "converged_0p1_s": metrics.settle_time(t, err, 0.1),
             "settled_s": self.converged_sim_s,
             "final_max_error_m": round(float(err[-1]), 6),
-            "min_separation_m": round(float(sep.distance_m), 6),
-            "min_separation": {"t_s": sep.t_s, "agents": [sep.agent_a, sep.agent_b]},
+            **report.separation_fields(t, pos, digits=6),
             "locational_cost": round(
                 metrics.locational_cost(
                     final[:, :dim], self.targets.positions[:, :dim], self.targets.intensity

@@ -43,7 +43,8 @@ from fleet.mavconn import MavConnection
 from fleet.states import BridgeStatus
 from fleet.zsession import open_client
 from gcs import report
-from gcs.live import BRIDGE_NICE, Children, _busy_ports, _on_signals
+from gcs.live import BRIDGE_NICE, _busy_ports, _on_signals
+from gcs.supervisor import Supervisor
 
 M = mavlink2
 FAULTS = ("bridge", "gcs", "router", "vehicle", "links")
@@ -131,7 +132,7 @@ class Drill:
         self.stop = stop
         self.say = log
         self.work = Path(tempfile.mkdtemp(prefix="covernet-drill-"))
-        self.children = Children(self.work)
+        self.children = Supervisor(self.work)
         self.procs: dict[str, subprocess.Popen] = {}
         self.gcs_logs: list[Path] = []
         net = fleet.network
@@ -147,7 +148,7 @@ class Drill:
     # ------------------------------------------------------------------------ processes
 
     def _start(self, key: str, args: list[str], nice: int = 0) -> None:
-        n = sum(1 for k in self.children.procs if k[1].startswith(key))
+        n = sum(1 for name in self.children.names() if name.startswith(key))
         self.procs[key] = self.children.start(key, f"{key}-{n}", args, nice=nice)
 
     def _kill(self, key: str) -> None:

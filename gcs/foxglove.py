@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 from importlib import resources
 from typing import Any
 
-from fleet import schemas
+from fleet import logmessages, schemas
 
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
@@ -167,18 +166,10 @@ def mavlink_payload(agent_id: int, msg: Any) -> bytes:
     fields = msg.to_dict()
     fields.pop("mavpackettype", None)
     for key, value in fields.items():
-        if isinstance(value, float):
-            if not math.isfinite(value):
-                fields[key] = None
-        elif isinstance(value, (bytes, bytearray)):
+        if isinstance(value, (bytes, bytearray)):
             fields[key] = list(value)
-        elif isinstance(value, list):
-            fields[key] = [v if not isinstance(v, float) or math.isfinite(v) else None for v in value]
-    body = json.dumps(fields, separators=(",", ":"), allow_nan=False)
-    return (
-        f'{{"agent_id":{int(agent_id)},"system_id":{int(header[0])},"component_id":{int(header[1])},'
-        f'"seq":{int(header[2])},"fields":{body}}}'
-    ).encode()
+    # msgspec writes NaN and inf as null
+    return logmessages.MavlinkRecord(int(agent_id), *(int(h) for h in header), fields).encode()
 
 
 # --------------------------------------------------------------------------------- builders

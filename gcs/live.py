@@ -8,7 +8,6 @@ import logging
 import math
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -28,6 +27,7 @@ from gcs import credentials, report
 from gcs.braking import braking_warnings
 from gcs.daemon import GroundStation
 from gcs.recorder import FlightRecorder
+from gcs.supervisor import Supervisor, own_resources
 
 log = logging.getLogger(__name__)
 
@@ -270,77 +270,6 @@ def cmd_cmd(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------ up
 
 
-class Children:
-    """The processes ``gcs up`` starts, stopped by PID on exit, error or Ctrl-C."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.procs: list[tuple[str, str, subprocess.Popen]] = []
-
-    def start(self, kind: str, name: str, args: list[str], nice: int = 0) -> subprocess.Popen:
-        log_file = (self.log_dir / f"{name}.log").open("wb")
-        proc = subprocess.Popen(
-            [sys.executable, *args],
-            stdout=log_file,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            preexec_fn=(lambda: os.nice(nice)) if nice else None,
-        )
-        log_file.close()
-        self.procs.append((kind, name, proc))
-        return proc
-
-    def resources(self) -> dict:
-        """CPU seconds and peak RSS per process kind, read from /proc before they stop."""
-        out: dict = {}
-        tick = os.sysconf("SC_CLK_TCK")
-        for kind, _, proc in self.procs:
-            try:
-                stat = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                cpu = (int(stat[11]) + int(stat[12])) / tick
-                status = Path(f"/proc/{proc.pid}/status").read_text()
-                rss_kb = int(
-                    next(line.split()[1] for line in status.splitlines() if line.startswith("VmHWM"))
-                )
-            except (OSError, StopIteration, ValueError):
-                continue
-            entry = out.setdefault(
-                kind, {"processes": 0, "cpu_s": 0.0, "peak_rss_mb_max": 0.0, "peak_rss_mb_total": 0.0}
-            )
-            entry["processes"] += 1
-            entry["cpu_s"] = round(entry["cpu_s"] + cpu, 2)
-            entry["peak_rss_mb_max"] = round(max(entry["peak_rss_mb_max"], rss_kb / 1024), 1)
-            entry["peak_rss_mb_total"] = round(entry["peak_rss_mb_total"] + rss_kb / 1024, 1)
-        return out
-
-    def cpu_seconds(self) -> float:
-        """CPU seconds every child has used so far (plus this process)."""
-        tick = os.sysconf("SC_CLK_TCK")
-        total = 0.0
-        for _, _, proc in self.procs:
-            try:
-                stat = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                total += (int(stat[11]) + int(stat[12])) / tick
-            except (OSError, ValueError):
-                continue
-        return total + sum(os.times()[:2])
-
-    def dead(self) -> list[str]:
-        return [name for _, name, p in self.procs if p.poll() is not None]
-
-    def stop(self, timeout_s: float = 10.0) -> None:
-        for _, _, p in reversed(self.procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.time() + timeout_s
-        for _, _, p in self.procs:
-            try:
-                p.wait(max(0.1, deadline - time.time()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
-
-
 def cmd_up(args: argparse.Namespace) -> int:
     fleet = load(args.fleet)
     targets = fleet.targets(args.targets)
@@ -348,7 +277,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _on_signals(stop.set)
     work = Path(tempfile.mkdtemp(prefix="covernet-up-"))
-    children = Children(work)
+    children = Supervisor(work)
     n = fleet.network.n_agents
     started = time.time()
     print(
@@ -467,14 +396,14 @@ def cmd_up(args: argparse.Namespace) -> int:
             done_reason = "interrupted"
             code = 130
         print(f"gcs up: {done_reason}", file=sys.stderr)
+        wall_s = time.time() - started
+        children.stop()  # their exact usage comes with their exit
         resources = children.resources()
-        resources["gcs"] = _own_resources()
+        resources["gcs"] = own_resources()
         if len(window) >= 2:
             resources["_coverage_cores"] = round(
                 (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]), 3
             )
-        wall_s = time.time() - started
-        children.stop()
         doc = _up_document(gs, resources, wall_s, done_reason, _stats_files(work, n))
         if rec is not None:
             rec.flush()
@@ -500,20 +429,6 @@ def cmd_up(args: argparse.Namespace) -> int:
 def _bridge_name(group: list[int]) -> str:
     """A bridge process's name (its log, its stats file, its Zenoh login)."""
     return f"bridge-{group[0]}" if len(group) == 1 else f"bridges-{group[0]}-{group[-1]}"
-
-
-def _own_resources() -> dict:
-    """This process (the gcs of ``gcs up``) in the shape of :meth:`Children.resources`."""
-    import resource
-
-    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    cpu = sum(os.times()[:2])
-    return {
-        "processes": 1,
-        "cpu_s": round(cpu, 2),
-        "peak_rss_mb_max": round(rss_mb, 1),
-        "peak_rss_mb_total": round(rss_mb, 1),
-    }
 
 
 def _busy_ports(fleet: Fleet) -> str:
@@ -601,7 +516,7 @@ def _up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str,
         start = gs.coverage_start_sim_s or 0.0
         flight["min_separation_observed_m"] = flight["min_separation_m"]
         flight["min_separation_observed"] = flight["min_separation"]
-        flight["min_separation_m"] = truth["min_separation_m"]
+        flight["min_separation_m"] = flight["min_horizontal_separation_m"] = truth["min_separation_m"]
         flight["min_separation"] = {
             "t_s": round(truth["min_separation_t_s"] - start, 3),
             "agents": truth["min_separation_agents"],

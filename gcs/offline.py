@@ -23,10 +23,6 @@ from gcs.progress import Progress
 #: ``gcs simulate --vehicle-model``: the autopilot's target shaping of each.
 VEHICLE_MODELS = {"arducopter": VEHICLE, "paper": None}
 
-#: The agents of the paper's Fig. 6 and Fig. 7.
-PAPER_AGENTS = (13, 45, 51)
-PAPER_WEIGHTS_AGENT = 41
-
 
 def add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -80,12 +76,21 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     fleet = load(args.fleet)
+    if args.plot is not None:
+        try:
+            plots.figure_agents(fleet.network, args.plot_agents, args.weights_agent)
+        except ValueError as exc:
+            raise ValueError(f"--plot-agents/--weights-agent: {exc}") from None
     targets = fleet.targets(args.targets)
     result, plan_elapsed = make_plan(fleet, targets)
     m = fleet.mission
     progress = Progress("dry run", enabled=not args.quiet)
     flight = fly(
-        fleet, targets, args.duration_s, shaping=VEHICLE_MODELS[args.vehicle_model], progress=progress
+        fleet,
+        targets,
+        args.duration_s,
+        shaping=VEHICLE_MODELS[args.vehicle_model],
+        progress=progress,
     )
     doc = report.simulate_document(
         fleet,
@@ -108,7 +113,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
     if args.plot is not None:
-        written = write_plots(args.plot, fleet, result, targets, flight, args.plot_agents, args.weights_agent)
+        written = write_plots(
+            args.plot,
+            fleet,
+            result,
+            targets,
+            flight,
+            args.plot_agents,
+            args.weights_agent,
+        )
         if not args.quiet:
             print(f"figures: {', '.join(str(p) for p in written)}", file=sys.stderr)
     if not args.quiet:
@@ -155,53 +168,11 @@ def write_plots(
     agents: list[int] | None = None,
     weights_agent: int | None = None,
 ) -> list[Path]:
-    """The dry run's figures: map, error envelope, positions and weights."""
+    """The dry run's figures (:func:`gcs.plots.flight_figures`)."""
     net = fleet.network
-    dim = net.dim
-    boundary = fleet.mission.boundary[:, :2] if dim == 2 else net.leader_positions[:-1, :2]
-    zones = result.desired_zones()[..., :2]
-    last = net.follower_ids[net.layer[net.first_follower :] == net.n_layers]
-    chosen = agents or [a for a in PAPER_AGENTS if a <= net.n_agents] or [int(a) for a in last[:3]]
-    w_agent = weights_agent or (
-        PAPER_WEIGHTS_AGENT
-        if PAPER_WEIGHTS_AGENT <= net.n_agents and net.role(PAPER_WEIGHTS_AGENT) == "follower"
-        else int(last[0])
-    )
-    if net.role(w_agent) != "follower":
-        raise ValueError(f"--weights-agent {w_agent} is a leader; leaders have no weights")
-    row = w_agent - net.first_follower
-    err = np.linalg.norm(flight.positions - result.desired_positions[None], axis=-1)
-    written = [
-        plots.map_figure(
-            out / "map.png",
-            boundary,
-            targets.positions[:, :2],
-            targets.intensity,
-            zones,
-            result.desired_positions[:, :2],
-            net.n_boundary + 1,
-            flight.positions[..., :2],
-            title=f"{fleet.name}: {net.n_agents} agents on {targets.name}",
-        ),
-        plots.error_figure(out / "error.png", flight.t_s, err, net.layer[1:]),
-        plots.positions_figure(
-            out / "positions.png",
-            flight.t_s,
-            flight.positions,
-            result.desired_positions,
-            chosen,
-            flight.setpoints,
-        ),
-        plots.weights_figure(
-            out / "weights.png",
-            flight.t_s,
-            flight.weights[:, row],
-            result.desired_weights[row],
-            net.neighbours_of(w_agent),
-            w_agent,
-        ),
-    ]
-    return written
+    boundary = fleet.mission.boundary[:, :2] if net.dim == 2 else net.leader_positions[:-1, :2]
+    title = f"{fleet.name}: {net.n_agents} agents on {targets.name}"
+    return plots.flight_figures(out, result, boundary, targets, flight, title, agents, weights_agent)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -225,7 +196,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     add_common(s)
-    s.add_argument("--duration-s", type=_positive, default=20.0, help="flight time in seconds (default 20)")
+    s.add_argument(
+        "--duration-s",
+        type=_positive,
+        default=20.0,
+        help="flight time in seconds (default 20)",
+    )
     s.add_argument(
         "--vehicle-model",
         choices=sorted(VEHICLE_MODELS),

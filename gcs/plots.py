@@ -15,6 +15,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.collections import LineCollection, PolyCollection
 
+from covernet.network import ROLE_FOLLOWER, Network
+from covernet.planning import Plan
+from covernet.simulate import Flight
+from covernet.targets import Targets
+
 DPI = 130
 
 
@@ -179,3 +184,98 @@ def weights_figure(
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
     return _save(fig, path)
+
+
+#: The agents of the paper's Fig. 6 and Fig. 7.
+PAPER_AGENTS = (13, 45, 51)
+PAPER_WEIGHTS_AGENT = 41
+
+
+def figure_agents(
+    net: Network, agents: Sequence[int] | None = None, weights_agent: int | None = None
+) -> tuple[list[int], int]:
+    """The agents of positions.png and the follower of weights.png: those given, else the
+    paper's where the fleet has them, else the first of the outermost layer.
+
+    Raises:
+        ValueError: an agent not in the fleet, or a weights agent that is a leader.
+    """
+    n = net.n_agents
+    bad = [
+        a
+        for a in [*(agents or []), *([weights_agent] if weights_agent is not None else [])]
+        if not 1 <= a <= n
+    ]
+    if bad:
+        raise ValueError(f"agent {bad[0]} is not in this fleet (1..{n})")
+    last = net.follower_ids[net.layer[net.first_follower :] == net.n_layers]
+    chosen = list(agents or []) or [a for a in PAPER_AGENTS if a <= n] or [int(a) for a in last[:3]]
+    w_agent = weights_agent or (
+        PAPER_WEIGHTS_AGENT
+        if PAPER_WEIGHTS_AGENT <= n and net.role(PAPER_WEIGHTS_AGENT) == ROLE_FOLLOWER
+        else int(last[0])
+    )
+    if net.role(w_agent) != ROLE_FOLLOWER:
+        raise ValueError(f"agent {w_agent} is a leader; leaders have no weights")
+    return chosen, w_agent
+
+
+def flight_figures(
+    out: Path,
+    plan: Plan,
+    boundary_xy: np.ndarray,
+    targets: Targets | None,
+    flight: Flight,
+    title: str,
+    agents: Sequence[int] | None = None,
+    weights_agent: int | None = None,
+    shown: np.ndarray | None = None,
+) -> list[Path]:
+    """The figures of a flight against its plan, for the dry run and the log review alike:
+    map.png, error.png, positions.png (the paper's Fig. 6) and weights.png (Fig. 7).
+
+    Args:
+        boundary_xy: ``(N_B, 2)`` the leading polygon; targets: the world's, or None.
+        shown: ``(N,)`` bool, the agents drawn on the map and the error envelope (default all:
+            a log may hold agents that never reported).
+
+    Raises:
+        ValueError: see :func:`figure_agents`.
+    """
+    net = plan.network
+    chosen, w_agent = figure_agents(net, agents, weights_agent)
+    keep = np.ones(net.n_agents, dtype=bool) if shown is None else shown
+    t_xy = targets.positions[:, :2] if targets is not None else np.zeros((0, 2))
+    intensity = targets.intensity if targets is not None else np.zeros(0)
+    err = np.linalg.norm(flight.positions - plan.desired_positions[None], axis=-1)
+    row = w_agent - net.first_follower
+    return [
+        map_figure(
+            out / "map.png",
+            boundary_xy,
+            t_xy,
+            intensity,
+            plan.desired_zones()[..., :2],
+            plan.desired_positions[:, :2],
+            net.n_boundary + 1,
+            flight.positions[:, keep, :2],
+            title=title,
+        ),
+        error_figure(out / "error.png", flight.t_s, err[:, keep], net.layer[1:][keep]),
+        positions_figure(
+            out / "positions.png",
+            flight.t_s,
+            flight.positions,
+            plan.desired_positions,
+            chosen,
+            flight.setpoints,
+        ),
+        weights_figure(
+            out / "weights.png",
+            flight.t_s,
+            flight.weights[:, row],
+            plan.desired_weights[row],
+            net.neighbours_of(w_agent),
+            w_agent,
+        ),
+    ]

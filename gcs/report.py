@@ -301,6 +301,27 @@ def plan_notes(doc: dict[str, Any]) -> list[str]:
     return notes
 
 
+def separation_fields(t_s: np.ndarray, positions: np.ndarray, digits: int = 9) -> dict[str, Any]:
+    """A flight's closest approaches, under the keys every flight document uses.
+
+    ``min_separation_m`` (with ``min_horizontal_separation_m``, the same figure) is what the
+    separation keeps: the horizontal distance between agents at one level
+    (:data:`covernet.metrics.LEVEL_BAND_M`); ``min_separation_3d_m`` is the 3-D distance.
+
+    Args:
+        t_s: ``(T,)`` seconds from coverage start; positions: ``(T, N, 3)`` map frame, metres.
+    """
+    level = metrics.min_separation(t_s, positions, horizontal=True)
+    full = metrics.min_separation(t_s, positions)
+    return {
+        "min_separation_m": _round(level.distance_m, digits),
+        "min_separation": {"t_s": _round(level.t_s, 6), "agents": [level.agent_a, level.agent_b]},
+        "min_horizontal_separation_m": _round(level.distance_m, digits),
+        "min_separation_3d_m": _round(full.distance_m, digits),
+        "min_separation_3d": {"t_s": _round(full.t_s, 6), "agents": [full.agent_a, full.agent_b]},
+    }
+
+
 def flight_section(plan: Plan, flight: Flight, targets: Targets, rate_hz: float) -> dict[str, Any]:
     """The metrics of a dry run, against the plan.
 
@@ -311,8 +332,6 @@ def flight_section(plan: Plan, flight: Flight, targets: Targets, rate_hz: float)
     dim = net.dim
     t = flight.t_s
     err = metrics.max_error(flight.positions, plan.desired_positions)
-    sep = metrics.min_separation(t, flight.positions)
-    sep_h = metrics.min_separation(t, flight.positions, horizontal=True)
     pts = planar(targets.positions, dim)
     final = flight.positions[-1]
     _, lloyd_cost, lloyd_iters = metrics.lloyd(pts, targets.intensity, plan.desired_positions[:, :dim])
@@ -335,9 +354,7 @@ def flight_section(plan: Plan, flight: Flight, targets: Targets, rate_hz: float)
             }
             for u in metrics.unsettled(t, flight.positions, plan.desired_positions)
         ],
-        "min_separation_m": _round(sep.distance_m),
-        "min_separation": {"t_s": _round(sep.t_s, 6), "agents": [sep.agent_a, sep.agent_b]},
-        "min_horizontal_separation_m": _round(sep_h.distance_m),
+        **separation_fields(t, flight.positions),
         "locational_cost": _round(metrics.locational_cost(final[:, :dim], pts, targets.intensity)),
         "plan_locational_cost": _round(
             metrics.locational_cost(plan.desired_positions[:, :dim], pts, targets.intensity)

@@ -1,4 +1,4 @@
-"""One bridge's reaction to its ground station going and coming back (agent_bridge/bridge.py),
+"""One bridge's reaction to its ground station going and coming back (agent_bridge/policy.py),
 as the fleet file's ``mission.on_gcs_loss`` says; the live fleet test kills a real gcs."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 from support import REPO
 
-from agent_bridge.bridge import GCS_LOSS_S, Bridge
+from agent_bridge.policy import GCS_LOSS_S, BridgePolicy
 from fleet.fleetfile import load
 from gcs.mission import mission_for
 
 
-def _leader(policy: str) -> Bridge:
+def _leader(policy: str) -> BridgePolicy:
     """Leader 1 of the default mission, its vehicle heard a moment ago (no link traffic)."""
-    bridge = Bridge(1, "udpout:127.0.0.1:9")
+    bridge = BridgePolicy(1)
     mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 1, "coverage")
     bridge.set_mission(replace(mission, on_gcs_loss=policy))
     bridge.pos_m, bridge.position_wall = np.array([3.0, 4.0, 10.0]), 100.0

@@ -1,4 +1,4 @@
-"""A follower's use of its sensor's answers (agent_bridge/bridge.py): what it decides on while
+"""A follower's use of its sensor's answers (agent_bridge/policy.py): what it decides on while
 a new answer is on its way, and how many questions it keeps in flight."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from support import REPO
 
-from agent_bridge.bridge import SENSOR_QUERY_TIMEOUT_S, Bridge
+from agent_bridge.policy import SENSOR_QUERY_TIMEOUT_S, BridgePolicy
 from fleet.codecs import AgentState, ZoneQuery, ZoneTargets
 from fleet.fleetfile import load
 from gcs.mission import mission_for
@@ -20,14 +20,13 @@ def follower():
     """A follower of the default mission whose three in-neighbours stand at a triangle."""
     mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 1, "coverage")
     agent_id = next(a for a, spec in mission.agents.items() if spec.role == "follower")
-    bridge = Bridge(agent_id, "udpout:127.0.0.1:9")
+    bridge = BridgePolicy(agent_id)
     bridge.set_mission(mission)
     bridge.pos_m, bridge.position_wall, bridge.sim_time_s = np.array([1.0, 1.0, 10.0]), WALL, 50.0
-    yield bridge
-    bridge.close()
+    return bridge
 
 
-def _neighbours_at(bridge: Bridge, corners: np.ndarray, wall: float) -> None:
+def _neighbours_at(bridge: BridgePolicy, corners: np.ndarray, wall: float) -> None:
     """The in-neighbours' states at ``corners`` ``(3, 2)``, and the vehicle's own position,
     all heard at ``wall``."""
     bridge.position_wall = wall
@@ -39,7 +38,7 @@ def _neighbours_at(bridge: Bridge, corners: np.ndarray, wall: float) -> None:
 TRIANGLE = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
 
 
-def test_a_regenerated_answer_is_carried_onto_a_zone_that_moved(follower: Bridge) -> None:
+def test_a_regenerated_answer_is_carried_onto_a_zone_that_moved(follower: BridgePolicy) -> None:
     _neighbours_at(follower, TRIANGLE, WALL)
     _, query = follower.decide(WALL)
     assert query is not None and query.margin_m > 0  # no answer yet: it asks, widened
@@ -61,7 +60,7 @@ def test_a_regenerated_answer_is_carried_onto_a_zone_that_moved(follower: Bridge
     assert follower.zone_state == "regenerated"
 
 
-def test_a_zone_short_of_one_target_blends_in_its_regeneration(follower: Bridge) -> None:
+def test_a_zone_short_of_one_target_blends_in_its_regeneration(follower: BridgePolicy) -> None:
     _neighbours_at(follower, TRIANGLE, WALL)
     _, query = follower.decide(WALL)
     # one target 0.051 (barycentric) inside a face: it counts for half its mass
@@ -89,7 +88,7 @@ def test_a_zone_short_of_one_target_blends_in_its_regeneration(follower: Bridge)
     assert query is not None and query.regenerate
 
 
-def test_a_zone_with_targets_only_in_the_margin_asks_for_its_regeneration(follower: Bridge) -> None:
+def test_a_zone_with_targets_only_in_the_margin_asks_for_its_regeneration(follower: BridgePolicy) -> None:
     _neighbours_at(follower, TRIANGLE, WALL)
     _, query = follower.decide(WALL)
     outside = np.array([[11.0, 11.0, 0.0], [-1.0, 4.0, 0.0]])  # in the widened zone, not the zone
@@ -106,13 +105,13 @@ def test_a_zone_with_targets_only_in_the_margin_asks_for_its_regeneration(follow
     assert np.allclose(setpoint[:2], [3.1, 3.1], atol=1e-6)
 
 
-def test_the_query_timeout_is_simulated_time(follower: Bridge) -> None:
+def test_the_query_timeout_is_simulated_time(follower: BridgePolicy) -> None:
     assert follower.query_timeout_wall_s() == pytest.approx(SENSOR_QUERY_TIMEOUT_S)
     follower.pace.asked = 0.05  # a fleet asked to run at 1/20 real time waits 20 times longer
     assert follower.query_timeout_wall_s() == pytest.approx(SENSOR_QUERY_TIMEOUT_S / 0.05)
 
 
-def test_one_zone_query_in_flight_until_answered_or_timed_out(follower: Bridge) -> None:
+def test_one_zone_query_in_flight_until_answered_or_timed_out(follower: BridgePolicy) -> None:
     _neighbours_at(follower, TRIANGLE, WALL)
     assert follower.decide(WALL)[1] is not None
     # the zone keeps moving, the answer is late (a slow fleet's sitl): no second question

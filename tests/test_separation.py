@@ -347,10 +347,10 @@ def test_the_law_as_written_comes_too_close_on_circles() -> None:
 
 def _bridge_at(pos_m, vel_m_s, sim_time_s: float, wall_s: float):
     """A bridge of the default mission that has heard its vehicle once (no link traffic)."""
-    from agent_bridge.bridge import Bridge
+    from agent_bridge.policy import BridgePolicy
     from gcs.mission import mission_for
 
-    bridge = Bridge(41, "udpout:127.0.0.1:9")
+    bridge = BridgePolicy(41)
     bridge.mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 1, "coverage")
     bridge.pos_m, bridge.vel_m_s = np.array(pos_m, float), np.array(vel_m_s, float)
     bridge.sim_time_s, bridge.position_wall = sim_time_s, wall_s
@@ -373,7 +373,7 @@ def test_the_bridge_carries_every_position_forward_to_the_moment_it_sends() -> N
 
 
 def test_the_bridge_brakes_on_a_too_old_reading_and_counts_it(caplog) -> None:
-    from agent_bridge.bridge import NEARBY_HOLD_S
+    from agent_bridge.policy import NEARBY_HOLD_S
     from fleet.codecs import Nearby
 
     bridge = _bridge_at([0, 0, 10], [2.0, 0, 0], sim_time_s=10.0, wall_s=100.0)
@@ -385,7 +385,7 @@ def test_the_bridge_brakes_on_a_too_old_reading_and_counts_it(caplog) -> None:
     bridge.nearby = Nearby(6, 10.0 - 5 * NEARBY_HOLD_S, *nobody)
     assert np.array_equal(bridge.separated(sp, 100.0), sp)
     bridge.nearby = Nearby(6, 10.0 - NEARBY_HOLD_S - 0.05, *near)
-    with caplog.at_level("WARNING", logger="agent_bridge.bridge"):
+    with caplog.at_level("WARNING", logger="agent_bridge.policy"):
         held = bridge.separated(sp, 100.0)
         bridge.separated(sp, 100.0)
     # who is near now is not known: brake where the vehicle is, at the setpoint's altitude

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from support import REPO
 
-from agent_bridge.bridge import Bridge
+from agent_bridge.policy import BridgePolicy
 from covernet.separation import stop_room_m
 from fleet.codecs import Nearby
 from fleet.fleetfile import load
@@ -119,7 +119,7 @@ def test_a_bridge_ages_its_proximity_reading_by_its_vehicles_clock():
     """The sitl runs at half the factor asked: a reading 8 wall seconds old is 0.4 simulated
     seconds old (usable; by the asked factor it would be 0.8 s, too old), and the vehicle it
     reports is carried 0.4 s along its velocity."""
-    bridge = Bridge(1, "udpout:127.0.0.1:9")
+    bridge = BridgePolicy(1)
     mission = mission_for(load(REPO / "deploy" / "fleet.toml"), 1, "coverage", time_scale=0.1)
     bridge.set_mission(mission)
     for k in range(81):  # 20 wall seconds of a clock at 0.05x, up to wall 100 (sim 10)
@@ -136,14 +136,12 @@ def test_a_bridge_ages_its_proximity_reading_by_its_vehicles_clock():
     assert out[0] == pytest.approx((2.6 - sep.rest_m) / 2 - stop_room_m(sep, 1.0) / 2, abs=1e-6)
     assert bridge.nearby_stale == 0
     # by the asked factor alone, the same reading is too old: the vehicle brakes where it is
-    slow = Bridge(1, "udpout:127.0.0.1:9")
+    slow = BridgePolicy(1)
     slow.set_mission(replace(mission))
     slow.pos_m, slow.vel_m_s, slow.sim_time_s, slow.position_wall = bridge.pos_m, np.zeros(3), 10.0, 100.0
     slow.on_nearby(bridge.nearby, 100.0)
     assert np.array_equal(slow.separated(np.array([5.0, 0.0, 10.0]), 108.0), [0.0, 0.0, 10.0])
     assert slow.nearby_stale == 1
-    bridge.close()
-    slow.close()
 
 
 def test_heartbeats_go_once_a_simulated_second_within_the_sitls_client_expiry():

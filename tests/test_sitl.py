@@ -188,11 +188,11 @@ def test_message_rates_are_settable(sitl) -> None:
     assert ack.result == M.MAV_RESULT_ACCEPTED
     c.pump(0.3)
     got = [m for m in c.pump(2.0) if m.get_type() == "LOCAL_POSITION_NED"]
-    sim_s = 2.0 * SPEEDUP
-    assert 20 * sim_s * 0.8 < len(got) < 20 * sim_s * 1.2
-    # time_boot_ms runs on the simulation clock
-    boot = [m.time_boot_ms for m in got]
-    assert (boot[-1] - boot[0]) / 1000 == pytest.approx(sim_s, rel=0.2)
+    # time_boot_ms runs on the simulation clock, which a loaded machine may run behind real time
+    boot_s = [m.time_boot_ms / 1000 for m in got]
+    span_s = boot_s[-1] - boot_s[0]
+    assert span_s > 0.4 * 2.0 * SPEEDUP
+    assert (len(got) - 1) / span_s == pytest.approx(20.0, rel=0.1)
     # off, then a data stream group on again at 2 Hz
     assert (
         c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1).result
@@ -203,7 +203,9 @@ def test_message_rates_are_settable(sitl) -> None:
     c.send(M.MAVLink_request_data_stream_message(c.target_system, 1, M.MAV_DATA_STREAM_POSITION, 2, 1))
     c.pump(0.3)
     got = [m for m in c.pump(2.0) if m.get_type() == "LOCAL_POSITION_NED"]
-    assert 2 * sim_s * 0.6 < len(got) < 2 * sim_s * 1.4
+    boot_s = [m.time_boot_ms / 1000 for m in got]
+    assert len(got) >= 3
+    assert (len(got) - 1) / (boot_s[-1] - boot_s[0]) == pytest.approx(2.0, rel=0.2)
     assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1e5).result == M.MAV_RESULT_UNSUPPORTED
     c.close()
 
