@@ -27,6 +27,7 @@ from covernet import metrics, placement
 from covernet.mapgen import FAMILIES, map_suite
 from covernet.zones import planar
 from fleet.fleetfile import load
+from gcs import report
 from gcs.mission import fly, plan_for
 
 FIRST_SEED = 1000
@@ -46,9 +47,7 @@ def fly_map(args: tuple[int, int, float, str | None]) -> dict:
     pts = planar(targets.positions, m.dim)
 
     def closest_pair(p) -> float:
-        xy = p.desired_positions[:, :2]
-        d = np.hypot(*(xy[:, None] - xy[None]).T)
-        return float(d[np.triu_indices(len(d), 1)].min())
+        return report.closest_pairs(p.desired_positions[:, :2], 0.0)[0]
 
     row: dict = {
         "map": targets.name,

@@ -2,7 +2,9 @@
 stages, supervises it, detects convergence, obeys operator commands and lands it on request.
 
 One thread runs everything: a selector over the vehicles' MAVLink links and a wake pipe that
-Zenoh's callbacks write to after queueing their samples.
+Zenoh's callbacks write to after queueing their samples. The station's parts: the bring-up
+stages (:mod:`gcs.bringup`), the convergence watch and flight metrics (:mod:`gcs.convergence`),
+the braking check (:mod:`gcs.brakingcheck`) and the status table (:mod:`gcs.fleetstatus`).
 """
 
 from __future__ import annotations
@@ -15,77 +17,39 @@ import os
 import selectors
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
 
-from covernet import metrics
 from covernet.planning import Plan
 from covernet.targets import Targets
 from fleet import keys
 from fleet.codecs import AgentState, CodecError, Coverage, Mission
 from fleet.fleetfile import MAX_FLEET_FILE_BYTES, Fleet
-from fleet.ids import ids_text, parse_agent_id
-from fleet.states import (
-    COVERING_STATUSES,
-    FLYING_STATUSES,
-    BridgeStatus,
-    BringupStage,
-    CopterMode,
-    MissionPhase,
-    mode_name,
-)
+from fleet.ids import parse_agent_id
+from fleet.states import CopterMode, MissionPhase
 from gcs import report
-from gcs.braking import ANSWER_WAIT_S, BRAKING_PARAM, braking_report, braking_warnings
+from gcs.brakingcheck import BrakingCheck
+from gcs.bringup import STAGES, BringUp, Stage  # noqa: F401  (Stage: importers of gcs.daemon)
+from gcs.convergence import (  # noqa: F401  (the SETTLE_ figures: importers of gcs.daemon)
+    SETTLE_ERROR_M,
+    SETTLE_FOR_S,
+    SETTLE_SPEED_M_S,
+    SNAPSHOT_RATE_HZ,
+    Convergence,
+    FlightRecord,
+)
+from gcs.fleetstatus import fleet_status
 from gcs.mission import mission_for, plan_for
 from gcs.recorder import FlightRecorder
-from gcs.vehicles import TAKEOFF, M, VehicleLinks
+from gcs.vehicles import VehicleLinks
 
 log = logging.getLogger(__name__)
 
 #: Rest between the daemon's rounds, wall seconds (telemetry is read in batches).
 BATCH_S = 0.01
-#: Snapshots of the fleet's positions for the flight metrics, per simulated second.
-SNAPSHOT_RATE_HZ = 20.0
-#: Converged: every agent within this of its setpoint and of the plan, setpoints moving less
-#: than SETTLE_SPEED for SETTLE_FOR_S.
-SETTLE_ERROR_M = 0.1
-SETTLE_SPEED_M_S = 0.05
-SETTLE_FOR_S = 2.0
 #: Samples the states' and coverage reports' ring channels keep between two rounds.
 INBOX_RING = 8192
-
-
-@dataclass(frozen=True)
-class Stage:
-    name: BringupStage
-    timeout_s: float
-
-
-STAGES = (
-    Stage(BringupStage.PROBE, 3.0),
-    Stage(BringupStage.LINKS, 120.0),
-    Stage(BringupStage.GUIDED, 20.0),
-    Stage(BringupStage.ARM, 20.0),
-    Stage(BringupStage.TAKEOFF, 60.0),
-    Stage(BringupStage.COVERAGE, 20.0),
-)
-
-
-@dataclass
-class FlightRecord:
-    """Fleet snapshots over the flight (simulated time), for the metrics."""
-
-    t_s: list[float] = field(default_factory=list)
-    positions: list[np.ndarray] = field(default_factory=list)
-    setpoints: list[np.ndarray] = field(default_factory=list)
-
-    def add(self, t_s: float, pos: np.ndarray, setpoints: np.ndarray) -> None:
-        self.t_s.append(t_s)
-        self.positions.append(pos.copy())
-        self.setpoints.append(setpoints.copy())
 
 
 class GroundStation:
@@ -135,28 +99,11 @@ class GroundStation:
         self.alive_bridges: set[int] = set()
         self.events: list[dict] = []
         self.rejected = 0
-        self.stage_index = 0
-        #: each bring-up stage's check: the vehicles still late (None: not over yet)
-        self._late_in: dict[BringupStage, Callable[[float, Stage], list[int] | None]] = {
-            BringupStage.PROBE: self._late_probe,
-            BringupStage.LINKS: self._late_links,
-            BringupStage.GUIDED: self._late_guided,
-            BringupStage.ARM: self._late_arm,
-            BringupStage.TAKEOFF: self._late_takeoff,
-            BringupStage.COVERAGE: self._late_coverage,
-        }
-        self.stage_started = time.time()
-        self.stage_failed: str | None = None
+        self.bringup = BringUp(self)
+        #: when coverage started, simulated seconds (None before)
         self.coverage_start_sim_s: float | None = None
-        self.converged_sim_s: float | None = None
-        self.record = FlightRecord()
-        self._settled_since: float | None = None
-        self._settled_off_plan = False
-        #: the vehicles' braking against the separation's (:func:`gcs.braking.braking_report`),
-        #: once every vehicle answered or ANSWER_WAIT_S passed; None until then
-        self.braking: dict | None = None
-        self._braking_asked_at = -math.inf
-        self._braking_first_ask: float | None = None
+        self.convergence = Convergence(self.event)
+        self.braking_check = BrakingCheck(self.vehicles, time_scale, self.event)
         self._last_snapshot_sim = -math.inf
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -187,7 +134,7 @@ class GroundStation:
         self.published = False
         self._report_plan()
         if not bring_up:
-            self.stage_index = len(STAGES)
+            self.bringup.index = len(STAGES)
             self.mission = self.mission.with_phase(MissionPhase.COVERAGE)
             self.publish_mission()
 
@@ -225,8 +172,7 @@ class GroundStation:
         self._report_plan()
         if self.recorder is not None:
             self.recorder.plan(self._t_ns(), self.plan, self.targets)
-        self.converged_sim_s = None
-        self._settled_since = None
+        self.convergence.restart()
         self.event("mission", f"version {self.mission.version}")
         self.publish_mission()
 
@@ -445,152 +391,38 @@ class GroundStation:
             and self.stage_failed is None
             and self.mission.phase not in (MissionPhase.LAND, MissionPhase.RTL)
         ):
-            self._advance(now)
-        self._watch_braking(now)
+            self.bringup.advance(now)
+        self.braking_check.step(now, self.fleet.mission.separation)
         self._supervise()
         time.sleep(BATCH_S)
 
-    def _watch_braking(self, now: float) -> None:
-        """Ask the live vehicles for ``WPNAV_ACCEL`` (once a second until each answered) and,
-        when all did or ``ANSWER_WAIT_S`` passed, say plainly which brake softer than the
-        separation counts on."""
-        sep = self.fleet.mission.separation
-        if self.braking is not None or sep is None:
-            return
-        views = self.vehicles.views
-        missing = [k for k, v in enumerate(views) if BRAKING_PARAM not in v.params]
-        if self._braking_first_ask is None:
-            if not any(v.alive(now) for v in views):
-                return
-            self._braking_first_ask = now
-        waited = now - self._braking_first_ask > ANSWER_WAIT_S / min(self.time_scale, 1.0)
-        if missing and not waited:
-            if now - self._braking_asked_at >= 1.0:
-                self._braking_asked_at = now
-                for k in missing:
-                    if views[k].alive(now):
-                        self.vehicles.request_param(k, BRAKING_PARAM)
-            return
-        self.braking = braking_report(
-            sep.brake_m_s2, {v.agent_id: v.params.get(BRAKING_PARAM) for v in views}
-        )
-        for line in braking_warnings(self.braking):
-            self.event("separation", f"WARNING: {line}")
-        if self.braking["ok"]:
-            self.event(
-                "separation",
-                f"every vehicle brakes at {BRAKING_PARAM} >= brake_m_s2 {sep.brake_m_s2:g} m/s², as the separation counts on",
-            )
+    @property
+    def braking(self) -> dict | None:
+        """The vehicles' braking against the separation's (:func:`gcs.braking.braking_report`),
+        once every vehicle answered or ANSWER_WAIT_S passed; None until then."""
+        return self.braking_check.report
 
     # ------------------------------------------------------------------------- bring-up
 
-    def _late_probe(self, now: float, stage: Stage) -> list[int] | None:
-        return [] if self._probe(now, stage) else None
+    @property
+    def stage_index(self) -> int:
+        """The bring-up's current stage, an index into STAGES (len(STAGES): flying)."""
+        return self.bringup.index
 
-    def _late_links(self, now: float, stage: Stage) -> list[int]:
-        views = self.vehicles.views
-        late = [v.agent_id for v in views if not v.alive(now) or v.pos_m is None]
-        return late + [
-            a for a in range(1, len(views) + 1) if a not in self.alive_bridges or a not in self.states
-        ]
+    @property
+    def stage_started(self) -> float:
+        """When the current bring-up stage began, wall seconds (``time.time()``)."""
+        return self.bringup.started
 
-    def _late_guided(self, now: float, stage: Stage) -> list[int]:
-        late = [v.agent_id for v in self.vehicles.views if v.mode != CopterMode.GUIDED]
-        self._resend(late, lambda k: self.vehicles.set_mode(k, CopterMode.GUIDED), now)
-        return late
-
-    def _late_arm(self, now: float, stage: Stage) -> list[int]:
-        late = [v.agent_id for v in self.vehicles.views if not v.armed]
-        self._resend(late, self.vehicles.arm, now)
-        return late
-
-    def _late_takeoff(self, now: float, stage: Stage) -> list[int]:
-        views, alt = self.vehicles.views, self.fleet.mission.altitude_m
-        late = [v.agent_id for v in views if v.pos_m is None or abs(v.pos_m[2] - alt) > 0.3]
-        # not landed_state alone: it flickers while motors spool on the ground
-        climbing = {
-            v.agent_id
-            for v in views
-            if v.acks.get(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
-            or v.landed_state == TAKEOFF
-            or (v.pos_m is not None and v.pos_m[2] > 0.5)
-        }
-        self._resend([a for a in late if a not in climbing], lambda k: self.vehicles.takeoff(k, alt), now)
-        return late
-
-    def _late_coverage(self, now: float, stage: Stage) -> list[int]:
-        self.set_phase(MissionPhase.COVERAGE, "fleet at mission altitude")
-        if self.coverage_start_sim_s is None:
-            self.coverage_start_sim_s = self.sim_time_s()
-        return [
-            a
-            for a in range(1, len(self.vehicles.views) + 1)
-            if self.states.get(a) is None or self.states[a].status != BridgeStatus.ACTIVE
-        ]
-
-    def _advance(self, now: float) -> None:
-        stage = STAGES[self.stage_index]
-        late = self._late_in[stage.name](now, stage)
-        if late is None:
-            return
-        if not late:
-            self.event("stage", f"{stage.name} done in {now - self.stage_started:.1f} s")
-            self.stage_index += 1
-            self.stage_started = now
-            self._resent_at = -math.inf
-            return
-        limit_s = self._stage_limit_s(stage)
-        if now - self.stage_started > limit_s:
-            self.stage_failed = f"stage {stage.name} timed out after {limit_s:.0f} s; late: {ids_text(late)}"
-            self.event("stage", self.stage_failed)
-
-    def _stage_limit_s(self, stage: Stage) -> float:
-        """A stage's timeout in wall seconds: the vehicles' stages (GUIDED, arming, takeoff,
-        coverage start) take simulated time, so a fleet simulated slower than real time gets
-        proportionally longer; starting processes and links is wall time."""
-        if stage.name in (BringupStage.PROBE, BringupStage.LINKS):
-            return stage.timeout_s
-        return stage.timeout_s / min(self.time_scale, 1.0)
-
-    def _probe(self, now: float, stage: Stage) -> bool:
-        """Is the fleet already flying a mission (a restarted gcs)? Bridges that have one
-        publish their states; then this gcs takes the fleet over where it is, with a newer
-        mission version, instead of bringing it up again. Returns True when the probe is over."""
-        flying = [s for s in self.states.values() if s.version >= 1 and s.status in FLYING_STATUSES]
-        if not flying and now - self.stage_started < stage.timeout_s:
-            return False
-        if flying and len(flying) < len(self.vehicles.views) and now - self.stage_started < 1.5:
-            return False  # a moment more to hear every bridge
-        if flying:
-            version = max(s.version for s in flying) + 1
-            phase = (
-                MissionPhase.COVERAGE
-                if any(s.status in COVERING_STATUSES for s in flying)
-                else MissionPhase.HOLD
-            )
-            self.mission = self._mission(version, phase)
-            self.event(
-                "probe",
-                f"fleet already flying mission v{version - 1} ({len(flying)} bridges): taking it over as v{version}",
-            )
-            self.publish_mission()
-            self.stage_index = len(STAGES)  # flying already: no GUIDED, arm or takeoff again
-            self.stage_started = now
-            self.coverage_start_sim_s = self.sim_time_s()
-            return False
-        self.publish_mission()
-        return True
-
-    def _resend(self, late: list[int], send, now: float) -> None:
-        if now - getattr(self, "_resent_at", -math.inf) < 1.0:
-            return
-        self._resent_at = now
-        for agent in late:
-            send(agent - 1)
+    @property
+    def stage_failed(self) -> str | None:
+        """Why the bring-up stopped (a stage timed out, with the late vehicles), or None."""
+        return self.bringup.failed
 
     @property
     def flying(self) -> bool:
-        return self.stage_index >= len(STAGES)
+        """The bring-up is over: the fleet flies."""
+        return self.bringup.done
 
     # ------------------------------------------------------------------------ supervision
 
@@ -613,141 +445,35 @@ class GroundStation:
             self.recorder.fleet_snapshot(self._t_ns(sim), pos, sp)
         if self.coverage_start_sim_s is None:
             return
-        self.record.add(sim - self.coverage_start_sim_s, pos, sp)
-        if self.mission.phase != MissionPhase.COVERAGE or np.isnan(pos).any() or np.isnan(sp).any():
-            self._settled_since = None
-            return
-        err = np.linalg.norm(pos - sp, axis=1).max()
-        if len(self.record.setpoints) >= 2:
-            moved = (
-                np.linalg.norm(self.record.setpoints[-1] - self.record.setpoints[-2], axis=1).max()
-                * SNAPSHOT_RATE_HZ
-            )
-        else:
-            moved = math.inf
-        if err < SETTLE_ERROR_M and moved < SETTLE_SPEED_M_S:
-            if self._settled_since is None:
-                self._settled_since = sim
-            if self.converged_sim_s is None and sim - self._settled_since >= SETTLE_FOR_S:
-                to_plan = np.linalg.norm(pos - self.plan.desired_positions, axis=1)
-                worst = int(np.argmax(to_plan))
-                settled_s = self._settled_since - self.coverage_start_sim_s
-                if to_plan[worst] <= SETTLE_ERROR_M:
-                    self.converged_sim_s = settled_s
-                    self.event(
-                        "converged",
-                        f"at {settled_s:.2f} s after coverage start; worst error to the plan {to_plan[worst]:.3f} m",
-                    )
-                elif not self._settled_off_plan:
-                    # still, but not where the plan is: say so once, and keep watching
-                    self._settled_off_plan = True
-                    log.warning(
-                        "settled %.2f s after coverage start but %.2f m from the plan (agent %d): not converged",
-                        settled_s,
-                        to_plan[worst],
-                        worst + 1,
-                    )
-                    self.event(
-                        "settled",
-                        f"at {settled_s:.2f} s after coverage start, {to_plan[worst]:.2f} m from the plan "
-                        f"(agent {worst + 1}): not converged",
-                    )
-        else:
-            self._settled_since = None
-            self._settled_off_plan = False
+        self.convergence.add(
+            sim,
+            self.coverage_start_sim_s,
+            pos,
+            sp,
+            self.mission.phase == MissionPhase.COVERAGE,
+            self.plan.desired_positions,
+        )
+
+    @property
+    def record(self) -> FlightRecord:
+        """The fleet's snapshots from coverage start."""
+        return self.convergence.record
+
+    @property
+    def converged_sim_s(self) -> float | None:
+        """Simulated seconds from coverage start to the settling that converged, or None."""
+        return self.convergence.converged_sim_s
 
     def status(self) -> dict:
-        """The live fleet table (the ``gcs/status`` answer)."""
-        now = time.time()
-        stage = STAGES[self.stage_index].name if self.stage_index < len(STAGES) else "flying"
-        rows = []
-        for view in self.vehicles.views:
-            a = view.agent_id
-            cov = self.coverage.get(a)
-            pos = view.pos_m
-            desired = self.plan.desired_positions[a - 1]
-            sp = np.array(cov.setpoint_m) if cov is not None else None
-            rows.append(
-                {
-                    "id": a,
-                    "role": self.fleet.network.role(a),
-                    "link": "ok" if view.alive(now) else "lost",
-                    "link_rate_hz": round(view.rate_hz(now), 1),
-                    "link_rejected": self.vehicles.links[a - 1].link.stats.rejected,
-                    "mode": mode_name(view.mode),
-                    "armed": view.armed,
-                    "bridge": self._bridge_status(a, now),
-                    "bridge_rejected": None if a not in self.states else self.states[a].rejected,
-                    "pos": None if pos is None else [round(float(c), 3) for c in pos],
-                    "to_setpoint_m": None
-                    if pos is None or sp is None
-                    else round(float(np.linalg.norm(pos - sp)), 3),
-                    "to_plan_m": None if pos is None else round(float(np.linalg.norm(pos - desired)), 3),
-                    "zone": None if cov is None else f"{cov.zone_state}:{cov.zone_count}",
-                    "battery_pct": view.battery_pct,
-                }
-            )
-        return {
-            "fleet": self.fleet.name,
-            "mission_version": self.mission.version,
-            "phase": self.mission.phase,
-            "stage": stage,
-            "stage_failed": self.stage_failed,
-            "braking": self.braking,
-            "sim_time_s": round(self.sim_time_s(), 3),
-            "coverage_time_s": None
-            if self.coverage_start_sim_s is None
-            else round(self.sim_time_s() - self.coverage_start_sim_s, 3),
-            "converged_s": self.converged_sim_s,
-            "rejected_payloads": self.rejected,
-            "recorder": None if self.recorder is None else self.recorder.stats(),
-            "agents": rows,
-            "events": self.events[-20:],
-        }
-
-    def _bridge_status(self, agent: int, now: float) -> str:
-        """What the bridge last said of itself, or ``gone`` (its liveliness token vanished),
-        ``stale`` (no state for longer than the mission's stale time), ``absent`` (never seen)."""
-        st = self.states.get(agent)
-        alive = agent in self.alive_bridges
-        if st is None:
-            return "alive" if alive else "absent"
-        if not alive:
-            return "gone"
-        if (now - st.wall_time_s) * self.time_scale > max(1.0, self.mission.stale_after_s):
-            return "stale"
-        return st.status
+        """The live fleet table (the ``gcs/status`` answer, :func:`gcs.fleetstatus.fleet_status`)."""
+        return fleet_status(self)
 
     def flight_metrics(self) -> dict:
-        """The flight against the plan, counted from coverage start."""
-        rec = self.record
-        if not rec.t_s:
-            return {}
-        t = np.array(rec.t_s)
-        pos = np.array(rec.positions)
-        ok = ~np.isnan(pos).any(axis=(1, 2))
-        t, pos = t[ok], pos[ok]
-        err = metrics.max_error(pos, self.plan.desired_positions)
-        final = pos[-1]
-        dim = self.fleet.mission.dim
-        return {
-            "braking": self.braking,
-            "duration_s": round(float(t[-1]), 3),
-            # the longest the gcs's view of the whole fleet was missing (a starved gcs process,
-            # lost links): the settle times below are only as precise as this
-            "largest_view_gap_s": round(float(np.diff(t).max()) if len(t) > 1 else 0.0, 3),
-            "converged_0p5_s": metrics.settle_time(t, err, 0.5),
-            "converged_0p1_s": metrics.settle_time(t, err, 0.1),
-            "settled_s": self.converged_sim_s,
-            "final_max_error_m": round(float(err[-1]), 6),
-            **report.separation_fields(t, pos, digits=6),
-            "locational_cost": round(
-                metrics.locational_cost(
-                    final[:, :dim], self.targets.positions[:, :dim], self.targets.intensity
-                ),
-                6,
-            ),
-        }
+        """The flight against the plan, counted from coverage start
+        (:meth:`gcs.convergence.Convergence.metrics`)."""
+        return self.convergence.metrics(
+            self.plan.desired_positions, self.targets, self.fleet.mission.dim, self.braking
+        )
 
     def close(self) -> None:
         for entity in (

@@ -7,10 +7,12 @@ them (``fleet/codecs.py``), the vehicles' MAVLink messages (decoded), the gcs's 
 ``foxglove.LocationFix``). Log time is the simulation clock in integer nanoseconds, given by the
 caller.
 
-Crash safety: the writer's chunks are small (64 KiB before compression) and a daemon thread
-closes the open chunk and flushes and fsyncs the file every ``flush_interval_s``, so a writer
-killed with SIGKILL loses at most about that much of the flight; :mod:`gcs.logread` reads such a
-file and ``gcs log repair`` rewrites it as a complete, indexed one.
+Crash safety (:mod:`gcs.mcapwriter`): the writer's chunks are small (64 KiB before compression)
+and a daemon thread closes the open chunk and flushes and fsyncs the file every
+``flush_interval_s``, so a writer killed with SIGKILL loses at most about that much of the
+flight; :mod:`gcs.logread` reads such a file and ``gcs log repair`` rewrites it as a complete,
+indexed one. The scenes are built by :mod:`gcs.flightscene`, the fleet metadata and the
+ground-truth messages by :mod:`gcs.logdocuments`.
 
 Channels (topic: schema):
 
@@ -34,17 +36,12 @@ its fleet file.
 
 from __future__ import annotations
 
-import json
 import logging
-import os
-import threading
 import time
-from itertools import combinations
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
 from covernet.law import STATE_NAMES
 from covernet.network import ROLE_FOLLOWER
@@ -54,16 +51,24 @@ from covernet.targets import Targets
 from fleet import frames
 from fleet.codecs import AgentState, Coverage, Mission
 from fleet.fleetfile import Fleet
-from fleet.logmessages import Event, PlanAgent, PlanMessage, TargetRow, TargetsMessage
+from fleet.logmessages import Event
 from fleet.states import BridgeStatus, MissionPhase, ZoneState
 from gcs import foxglove as fx
-from gcs import report
+
+# the `X as X` imports are re-exports: callers import these names from gcs.recorder
+from gcs.flightscene import MAX_SCENE_TARGETS as MAX_SCENE_TARGETS
+from gcs.flightscene import fleet_scene, ground_truth_scene, mission_scene, simplex_edges
+from gcs.logdocuments import FLEET_METADATA as FLEET_METADATA
+from gcs.logdocuments import LOG_FORMAT as LOG_FORMAT
+from gcs.logdocuments import fleet_metadata
+from gcs.logdocuments import network_table as network_table
+from gcs.logdocuments import plan_document as plan_document
+from gcs.logdocuments import targets_document as targets_document
+from gcs.mcapwriter import ChunkedWriter
 from gcs.mission import mission_for
 
 log = logging.getLogger(__name__)
 
-LOG_FORMAT = "covernet.log/1"
-FLEET_METADATA = "covernet.fleet"
 SOURCES = ("live", "simulate")
 DIRECTIONS = ("rx", "tx")
 COVERAGE_START = "coverage-start"
@@ -75,8 +80,6 @@ LOCATION_INTERVAL_NS = 500_000_000
 #: The static scenes (mission polytope, plan, targets) are written again this often, so a
 #: viewer that seeks into the middle of a log finds them.
 STATIC_REPEAT_NS = 10_000_000_000
-#: Targets drawn in the scene at most (the ground-truth channel keeps them all).
-MAX_SCENE_TARGETS = 2000
 
 _GROUND_TRUTH_META = {"ground_truth": "true", "known_to_agents": "false"}
 _WARNING_KINDS = ("failsafe", "stale", "link-lost", "error", "abort", "timeout")
@@ -115,35 +118,27 @@ class FlightRecorder:
         self._n = net.n_agents
         self._roles = [net.role(a) for a in range(1, self._n + 1)]
         self._role_of = np.array(self._roles, dtype=object)
-        self._zone_edges = _simplex_edges(net.in_neighbours - 1)
+        self._zone_edges = simplex_edges(net.in_neighbours - 1)
         self._home = fleet.world.home
-        self._lock = threading.RLock()
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-        self._messages = 0
-        self._dropped = 0
-        self._timer_flushes = 0
-        self._dirty = False
-        self._closed = False
-        self._error_logged = False
         self._coverage_started = False
         self._last_scene_ns: int | None = None
         self._last_location_ns: int | None = None
         self._last_static_ns: int | None = None
         self._static: dict[str, bytes] = {}
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # closed by close()
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="covernet-fleet gcs.recorder")
+        self._out = ChunkedWriter(
+            self.path,
+            chunk_size=chunk_size,
+            library="covernet-fleet gcs.recorder",
+            schema_data=fx.schema_bytes,
+            schema_encoding=fx.SCHEMA_ENCODING,
+            message_encoding=fx.MESSAGE_ENCODING,
+            logger=log,
+        )
+        #: the writer's lock: a record's messages (a mission and its scene) stay together
+        self._lock = self._out.lock
         self._write_fleet_info()
-        self._flush_all()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        if flush_interval_s > 0:
-            self._thread = threading.Thread(
-                target=self._flush_loop, args=(float(flush_interval_s),), name="mcap-flush", daemon=True
-            )
-            self._thread.start()
+        self._out.start_timer(flush_interval_s)
 
     # ---------------------------------------------------------------------------- records
 
@@ -152,7 +147,7 @@ class FlightRecorder:
         the ``coverage-start`` event (unless the caller already wrote one)."""
         with self._lock:
             self._write("/mission", "covernet.Mission", t_ns, mission.encode())
-            self._static["/scene/mission"] = self._mission_scene(t_ns, mission)
+            self._static["/scene/mission"] = mission_scene(t_ns, mission, self.fleet.network.faces)
             self._write("/scene/mission", fx.SCENE_UPDATE, t_ns, self._static["/scene/mission"])
             if mission.phase == MissionPhase.COVERAGE and not self._coverage_started:
                 self.event(t_ns, COVERAGE_START, f"mission version {mission.version} in phase coverage")
@@ -175,7 +170,7 @@ class FlightRecorder:
                 targets_document(targets).encode(),
                 {**_GROUND_TRUTH_META, "csv_rows": "targets"},
             )
-            self._static["/scene/ground_truth"] = self._ground_truth_scene(t_ns, plan, targets)
+            self._static["/scene/ground_truth"] = ground_truth_scene(t_ns, plan, targets)
             self._write(
                 "/scene/ground_truth",
                 fx.SCENE_UPDATE,
@@ -203,13 +198,13 @@ class FlightRecorder:
             kind = msg.get_type()
             data = fx.mavlink_payload(agent_id, msg)
         except Exception as exc:  # a message pymavlink itself cannot render
-            self._drop(f"MAVLink message not recorded: {exc}")
+            self._out.drop(f"MAVLink message not recorded: {exc}")
             return
         with self._lock:
             topic = f"/mavlink/{direction}/{kind}"
             name = f"mavlink.{kind}"
-            if topic not in self._channels and name not in self._schemas:
-                self._register_schema(name, fx.mavlink_schema(msg))
+            if not self._out.has_channel(topic) and not self._out.has_schema(name):
+                self._out.register_schema(name, fx.mavlink_schema(msg))
             self._write(topic, name, t_ns, data)
 
     def event(self, t_ns: int, kind: str, text: str) -> None:
@@ -242,7 +237,8 @@ class FlightRecorder:
                 return
             self._last_scene_ns = t_ns
             ok = np.isfinite(pos).all(axis=1)
-            self._write("/scene/fleet", fx.SCENE_UPDATE, t_ns, self._fleet_scene(t_ns, pos, ok, sp))
+            scene = fleet_scene(t_ns, pos, ok, sp, self._role_of, self._zone_edges)
+            self._write("/scene/fleet", fx.SCENE_UPDATE, t_ns, scene)
             rows = np.flatnonzero(ok)
             tf = fx.frame_transforms_json(t_ns, [f"agent_{i + 1}" for i in rows], pos[rows])
             self._write("/tf", fx.FRAME_TRANSFORMS, t_ns, tf, _ROWS_TF)
@@ -260,46 +256,16 @@ class FlightRecorder:
 
     def flush(self) -> None:
         """End the open chunk and flush and fsync the file now."""
-        with self._lock:
-            if self._closed:
-                return
-            self._flush_all()
-            fd = self._file.fileno()
-            try:
-                os.fsync(fd)
-            except OSError as exc:
-                self._drop(f"flight log fsync failed: {exc}", count=False)
+        self._out.flush()
 
     def close(self) -> None:
         """Finish the file (summary and index) and close it; idempotent."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5.0)
-        with self._lock:
-            try:
-                self._writer.finish()
-                self._file.flush()
-                os.fsync(self._file.fileno())
-            finally:
-                self._file.close()
+        self._out.close()
 
     def stats(self) -> dict[str, Any]:
         """``messages`` written, ``bytes`` in the file so far, ``dropped`` (not recorded: after
         :meth:`close` or on a write error), ``channels``, ``timer_flushes``, ``closed``."""
-        with self._lock:
-            size = self._file.tell() if not self._file.closed else self.path.stat().st_size
-            return {
-                "messages": self._messages,
-                "bytes": int(size),
-                "dropped": self._dropped,
-                "channels": len(self._channels),
-                "timer_flushes": self._timer_flushes,
-                "closed": self._closed,
-            }
+        return self._out.stats()
 
     def __enter__(self) -> FlightRecorder:
         return self
@@ -309,200 +275,24 @@ class FlightRecorder:
 
     # ----------------------------------------------------------------------------- inside
 
-    def _flush_loop(self, interval_s: float) -> None:
-        while not self._stop.wait(interval_s):
-            try:
-                with self._lock:
-                    if self._closed or not self._dirty:
-                        continue
-                    self._flush_all()
-                    self._timer_flushes += 1
-                    fd = self._file.fileno()
-                os.fsync(fd)
-            except (OSError, ValueError) as exc:
-                self._drop(f"flight log flush failed: {exc}", count=False)
-
-    def _flush_all(self) -> None:
-        self._writer.flush()  # ends the chunk in progress and flushes the file
-        self._dirty = False
-
-    def _register_schema(self, name: str, data: bytes) -> int:
-        sid = self._writer.register_schema(name=name, encoding=fx.SCHEMA_ENCODING, data=data)
-        self._schemas[name] = sid
-        return sid
-
-    def _channel(self, topic: str, schema: str, metadata: dict[str, str] | None) -> int:
-        cid = self._channels.get(topic)
-        if cid is None:
-            sid = self._schemas.get(schema)
-            if sid is None:
-                sid = self._register_schema(schema, fx.schema_bytes(schema))
-            cid = self._writer.register_channel(
-                topic=topic, message_encoding=fx.MESSAGE_ENCODING, schema_id=sid, metadata=metadata or {}
-            )
-            self._channels[topic] = cid
-        return cid
-
     def _write(
         self, topic: str, schema: str, t_ns: int, data: bytes, metadata: dict[str, str] | None = None
     ) -> None:
-        t = max(0, int(t_ns))
-        with self._lock:
-            if self._closed:
-                self._dropped += 1
-                return
-            try:
-                cid = self._channel(topic, schema, metadata)
-                self._writer.add_message(channel_id=cid, log_time=t, data=data, publish_time=t)
-            except Exception as exc:  # a full disk must not bring down the flight
-                self._drop(f"flight log write failed on {topic}: {exc}")
-                return
-            self._messages += 1
-            self._dirty = True
-
-    def _drop(self, why: str, count: bool = True) -> None:
-        if count:
-            self._dropped += 1
-        if not self._error_logged:
-            self._error_logged = True
-            log.error("%s: %s (further errors are counted, not logged)", self.path, why)
+        self._out.write(topic, schema, t_ns, data, metadata)
 
     def _write_fleet_info(self) -> None:
-        fleet = self.fleet
-        mission = report.mission_section(fleet)
-        m = fleet.mission
-        mission["faces"] = None if m.faces is None else m.faces.tolist()
-        mission["regeneration_sigma_m"] = m.regeneration_sigma_m
-        mission["regeneration_resolution"] = m.regeneration_resolution
-        home = fleet.world.home
-        self._writer.add_metadata(
-            FLEET_METADATA,
-            {
-                "format": LOG_FORMAT,
-                "source": self.source,
-                "fleet": fleet.name,
-                "fleet_file": fleet.path.name,
-                "fleet_path": str(fleet.path),
-                "created_unix_s": f"{time.time():.3f}",
-                "mission": json.dumps(mission, separators=(",", ":")),
-                "network": json.dumps(network_table(fleet), separators=(",", ":")),
-                "home": json.dumps(
-                    {
-                        "latitude_deg": home.latitude_deg,
-                        "longitude_deg": home.longitude_deg,
-                        "altitude_m": home.altitude_m,
-                    }
-                ),
-                "world": json.dumps(
-                    {"targets": fleet.world.targets, "count": fleet.world.count, "seed": fleet.world.seed}
-                ),
-            },
-        )
+        self._out.add_metadata(FLEET_METADATA, fleet_metadata(self.fleet, self.source))
         try:
-            text = fleet.path.read_bytes()
+            text = self.fleet.path.read_bytes()
         except OSError:
             return
-        self._writer.add_attachment(
+        self._out.add_attachment(
             create_time=time.time_ns(),
             log_time=0,
-            name=fleet.path.name,
+            name=self.fleet.path.name,
             media_type="application/toml",
             data=text,
         )
-
-    def _mission_scene(self, t_ns: int, mission: Mission) -> bytes:
-        leaders = sorted(
-            (a for a in mission.agents.values() if a.role == "boundary" and a.target is not None),
-            key=lambda a: a.agent_id,
-        )
-        targets = [a.target for a in leaders]
-        core = [a.target for a in mission.agents.values() if a.role == "core" and a.target is not None]
-        if mission.dim == 2 or len(self.fleet.network.faces) == 0:
-            outline = fx.lines(fx.LINE_LOOP, targets, fx.BOUNDARY_COLOR) if targets else None
-        else:
-            idx = _simplex_edges(self.fleet.network.faces - 1)
-            outline = fx.lines(fx.LINE_LIST, targets, fx.BOUNDARY_COLOR, indices=idx.ravel())
-        cubes = [fx.cube(p, 1.6, (*fx.ROLE_COLORS["boundary"][:3], 0.35)) for p in targets]
-        cubes += [fx.cube(p, 1.6, (*fx.ROLE_COLORS["core"][:3], 0.35)) for p in core]
-        ent = fx.entity(
-            t_ns,
-            "leading_polytope",
-            cubes=cubes,
-            line_list=[outline] if outline else [],
-            metadata={"mission_version": str(mission.version), "phase": mission.phase},
-        )
-        return fx.dumps(fx.scene_update([ent]))
-
-    def _ground_truth_scene(self, t_ns: int, plan: Plan, targets: Targets) -> bytes:
-        desired = plan.desired_positions
-        zones = fx.lines(
-            fx.LINE_LIST,
-            desired,
-            fx.DESIRED_ZONE_COLOR,
-            1.0,
-            _simplex_edges(plan.network.in_neighbours - 1).ravel(),
-        )
-        plan_ent = fx.entity(
-            t_ns,
-            "plan",
-            spheres=[fx.sphere(p, 0.8, fx.DESIRED_COLOR) for p in desired],
-            line_list=[zones],
-            metadata={"known_to_agents": "false", "what": "Algorithm 1 desired positions and zones"},
-        )
-        n = len(targets)
-        pick = (
-            np.arange(n) if n <= MAX_SCENE_TARGETS else np.linspace(0, n - 1, MAX_SCENE_TARGETS).astype(int)
-        )
-        spheres = [
-            fx.sphere(targets.positions[k], 0.5, (0.1, 0.3 + 0.6 * float(targets.intensity[k]), 0.1, 0.9))
-            for k in pick
-        ]
-        target_ent = fx.entity(
-            t_ns,
-            "targets",
-            spheres=spheres,
-            metadata={"known_to_agents": "false", "shown": f"{len(pick)} of {n}", "source": targets.name},
-        )
-        return fx.dumps(fx.scene_update([plan_ent, target_ent]))
-
-    def _fleet_scene(self, t_ns: int, pos: np.ndarray, ok: np.ndarray, sp: np.ndarray | None) -> bytes:
-        """Vehicles (leaders as cubes, followers as spheres, by role colour), the segment from each
-        vehicle to its setpoint, and the live zones (edges of every follower's in-neighbour
-        simplex)."""
-        rows = np.flatnonzero(ok)
-        if len(pos) == self._n:
-            roles = self._role_of[rows]
-        else:  # a snapshot that does not match the fleet: draw every vehicle as a follower
-            roles = np.full(len(rows), ROLE_FOLLOWER, dtype=object)
-        cubes = [
-            fx.primitives_json(pos[rows[roles == r]], 1.2, fx.ROLE_COLORS[r])[1:-1]
-            for r in ("boundary", "core")
-            if (roles == r).any()
-        ]
-        entities = [
-            fx.entity_json(
-                t_ns,
-                "vehicles",
-                spheres=fx.primitives_json(
-                    pos[rows[roles == ROLE_FOLLOWER]], 1.0, fx.ROLE_COLORS[ROLE_FOLLOWER]
-                ),
-                cubes="[" + ",".join(cubes) + "]",
-            )
-        ]
-        if sp is not None and len(sp) == len(pos):
-            good = rows[np.isfinite(sp[rows]).all(axis=1)]
-            pairs = np.empty((2 * len(good), 3))
-            pairs[0::2], pairs[1::2] = pos[good], sp[good]
-            line = fx.line_list_json(pairs, range(len(pairs)), fx.SETPOINT_COLOR, 2.0)
-            entities.append(fx.entity_json(t_ns, "setpoints", lines=line))
-        edges = self._zone_edges
-        if len(edges) and len(pos) == self._n:
-            keep = ok[edges].all(axis=1)
-            remap = np.full(len(pos), -1)
-            remap[rows] = np.arange(len(rows))
-            line = fx.line_list_json(pos[rows], remap[edges[keep]].ravel(), fx.ZONE_COLOR)
-            entities.append(fx.entity_json(t_ns, "zones", lines=line))
-        return fx.scene_update_json(entities)
 
     def _locations(self, t_ns: int, pos: np.ndarray, ok: np.ndarray) -> None:
         h = self._home
@@ -519,71 +309,6 @@ _ROWS_TF = {"csv_rows": "transforms"}
 def _due(last_ns: int | None, t_ns: int, interval_ns: int) -> bool:
     """Throttle on log time; a clock that jumps back (a restarted simulation) starts over."""
     return last_ns is None or t_ns - last_ns >= interval_ns or t_ns < last_ns
-
-
-def _simplex_edges(simplices: np.ndarray) -> np.ndarray:
-    """``(E, 2)`` vertex pairs of the edges of ``(S, k)`` simplices (0-based rows)."""
-    simplices = np.asarray(simplices, dtype=np.int64)
-    if simplices.size == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs = list(combinations(range(simplices.shape[1]), 2))
-    return np.concatenate([simplices[:, [a, b]] for a, b in pairs])
-
-
-# ------------------------------------------------------------------------------- documents
-
-
-def network_table(fleet: Fleet) -> list[dict[str, Any]]:
-    """Every agent's id, role, layer, in-neighbours (simplex order) and MAVLink system id."""
-    net = fleet.network
-    return [
-        {
-            "id": a,
-            "role": net.role(a),
-            "layer": int(net.layer[a]),
-            "in_neighbours": list(net.neighbours_of(a)),
-            "system_id": fleet.vehicle(a).system_id,
-        }
-        for a in range(1, net.n_agents + 1)
-    ]
-
-
-def plan_document(plan: Plan) -> PlanMessage:
-    """The ``covernet.Plan`` message: desired positions and weights of every agent."""
-    net = plan.network
-    agents = []
-    for a in range(1, net.n_agents + 1):
-        role = net.role(a)
-        weights: list[float] = []
-        count = state = None
-        if role == ROLE_FOLLOWER:
-            row = a - net.first_follower
-            weights = [float(w) for w in plan.desired_weights[row]]
-            count, state = int(plan.zone_counts[row]), str(plan.zone_state[row])
-        position = plan.position(a)
-        agents.append(
-            PlanAgent(
-                a,
-                role,
-                int(net.layer[a]),
-                [int(j) for j in net.neighbours_of(a)],
-                (float(position[0]), float(position[1]), float(position[2])),
-                weights,
-                count,
-                state,
-            )
-        )
-    min_weight = float(plan.min_desired_weight) if len(plan.desired_weights) else 0.0
-    return PlanMessage(False, plan.normalization, min_weight, agents)
-
-
-def targets_document(targets: Targets) -> TargetsMessage:
-    """The ``covernet.Targets`` message: every target of the world."""
-    rows = [
-        TargetRow(p[0], p[1], p[2], i)
-        for p, i in zip(targets.positions.tolist(), targets.intensity.tolist(), strict=True)
-    ]
-    return TargetsMessage(False, targets.name, len(rows), rows)
 
 
 # ---------------------------------------------------------------------- the dry run as a log

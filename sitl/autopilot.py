@@ -10,13 +10,14 @@ in the map frame (x east, y north, z up, metres, home at the origin); no I/O hap
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from covernet.shaping import shape
 from fleet.states import CopterMode
+from sitl.answers import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, Answer
+from sitl.geofence import breaches, fence_on, inside_fence
 from sitl.params import ParamTable
 
 STABILIZE, ALT_HOLD, AUTO, GUIDED = (
@@ -33,12 +34,6 @@ MODE_NAMES = {m: m.name for m in SUPPORTED}
 SUPPORTED_MODES = frozenset(MODE_NAMES)
 #: ArduCopter refuses to arm in these (MAVSDK and MAVProxy were seen to rely on it).
 NO_ARM_MODES = frozenset({LAND, RTL, AUTO, BRAKE})
-
-ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED = mavlink2.MAV_RESULT_DENIED
-UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED
-FAILED = mavlink2.MAV_RESULT_FAILED
 
 ON_GROUND = mavlink2.MAV_LANDED_STATE_ON_GROUND
 IN_AIR = mavlink2.MAV_LANDED_STATE_IN_AIR
@@ -62,15 +57,6 @@ GROUND_M = 0.05
 LAND_DETECT_S = 0.5  # on the ground this long (armed, not taking off): landed
 #: Largest accepted coordinate of a guided target, metres.
 MAX_TARGET_M = 10_000.0
-
-
-@dataclass(frozen=True)
-class Answer:
-    """The outcome of one command: a MAV_RESULT and a STATUSTEXT line (empty: none)."""
-
-    result: int
-    text: str = ""
-    severity: int = mavlink2.MAV_SEVERITY_INFO
 
 
 class Autopilot:
@@ -218,7 +204,7 @@ class Autopilot:
                 mavlink2.MAV_SEVERITY_WARNING,
             )
         fence_alt = self.params.value(vehicle, "FENCE_ALT_MAX")
-        if self._fence_on(vehicle, 1) and altitude_m > fence_alt:
+        if fence_on(self.params, vehicle, 1) and altitude_m > fence_alt:
             return Answer(
                 DENIED,
                 f"Takeoff: {altitude_m:.1f} m is above the fence ({fence_alt:.0f} m)",
@@ -244,10 +230,6 @@ class Autopilot:
         if self.mode[vehicle] != RTL:
             self._enter(vehicle, RTL, pos)
         return Answer(ACCEPTED)
-
-    def _fence_on(self, vehicle: int, bit: int) -> bool:
-        p = self.params
-        return p.value(vehicle, "FENCE_ENABLE") != 0 and (int(p.value(vehicle, "FENCE_TYPE")) & bit) != 0
 
     def enable_fence(self, vehicle: int, enable: bool) -> Answer:
         """MAV_CMD_DO_FENCE_ENABLE."""
@@ -283,7 +265,7 @@ class Autopilot:
             if v is not None and not math.isfinite(v):
                 return "yaw not finite"
         if pos_m is not None:
-            pos_m = self._inside_fence(vehicle, np.asarray(pos_m, dtype=float))
+            pos_m = inside_fence(self.params, vehicle, np.asarray(pos_m, dtype=float))
         self.taking_off[vehicle] = False
         previous = int(self.target_kind[vehicle])
         if pos_m is not None and vel_m_s is not None:
@@ -306,18 +288,6 @@ class Autopilot:
             self.failsafe[vehicle] &= ~FS_GUIDED_TIMEOUT
             self._say(vehicle, "Guided setpoints resumed")
         return ""
-
-    def _inside_fence(self, vehicle: int, pos: np.ndarray) -> np.ndarray:
-        margin = self.params.value(vehicle, "FENCE_MARGIN")
-        out = pos.copy()
-        if self._fence_on(vehicle, 1):
-            out[2] = min(out[2], self.params.value(vehicle, "FENCE_ALT_MAX") - margin)
-        if self._fence_on(vehicle, 2):
-            limit = self.params.value(vehicle, "FENCE_RADIUS") - margin
-            dist = math.hypot(out[0], out[1])
-            if dist > limit:
-                out[:2] *= limit / dist
-        return out
 
     def gcs_heartbeat(self, vehicle: int) -> None:
         self.gcs_heartbeat_time[vehicle] = self.time_s
@@ -376,7 +346,7 @@ class Autopilot:
         if by_vel.any():
             self.target_pos[by_vel] += self.target_vel[by_vel] * dt_s
             for v in np.flatnonzero(by_vel):
-                self.target_pos[v] = self._inside_fence(int(v), self.target_pos[v])
+                self.target_pos[v] = inside_fence(self.params, int(v), self.target_pos[v])
             self.setpoint[by_vel] = self.target_pos[by_vel]
             self.setpoint_vel[by_vel] = self.target_vel[by_vel]
         self.yaw_setpoint[live] += self.target_yaw_rate[live] * dt_s
@@ -427,7 +397,7 @@ class Autopilot:
             self.setpoint_vel[v] = 0.0
             if phase == RTL_CLIMB:
                 target_alt = max(rtl_alt[v], pos[v, 2])
-                if self._fence_on(int(v), 1):
+                if fence_on(p, int(v), 1):
                     target_alt = min(
                         target_alt, p.value(int(v), "FENCE_ALT_MAX") - p.value(int(v), "FENCE_MARGIN")
                     )
@@ -513,10 +483,7 @@ class Autopilot:
             if self.mode[v] not in (LAND, action):
                 self._enter(int(v), action, pos[v])
         # geofence: maximum altitude and a circle around home
-        enabled = p["FENCE_ENABLE"] > 0
-        ftype = p["FENCE_TYPE"].astype(np.int64)
-        alt_out = enabled & ((ftype & 1) != 0) & (pos[:, 2] > p["FENCE_ALT_MAX"])
-        circle_out = enabled & ((ftype & 2) != 0) & (np.hypot(pos[:, 0], pos[:, 1]) > p["FENCE_RADIUS"])
+        alt_out, circle_out = breaches(p, pos)
         breach = alt_out | circle_out
         for v in np.flatnonzero(breach & ~self.fence_breached):
             self.failsafe[v] |= FS_FENCE

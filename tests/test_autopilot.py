@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 
 from fleet.states import CopterMode
 from sitl import autopilot as ap
+from sitl import geofence
+from sitl.answers import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED
 from sitl.params import ParamTable
 
 DT_S = 0.01
@@ -48,9 +50,9 @@ class PointFleet:
         return [text for _, _, text in self.pilot.drain_events()]
 
     def airborne_in_guided(self, vehicle: int = 0, altitude_m: float = 10.0) -> None:
-        assert self.pilot.set_mode(vehicle, CopterMode.GUIDED, self.pos[vehicle]).result == ap.ACCEPTED
-        assert self.pilot.arm(vehicle, self.pos[vehicle], 16.0).result == ap.ACCEPTED
-        assert self.pilot.takeoff(vehicle, altitude_m, self.pos[vehicle]).result == ap.ACCEPTED
+        assert self.pilot.set_mode(vehicle, CopterMode.GUIDED, self.pos[vehicle]).result == ACCEPTED
+        assert self.pilot.arm(vehicle, self.pos[vehicle], 16.0).result == ACCEPTED
+        assert self.pilot.takeoff(vehicle, altitude_m, self.pos[vehicle]).result == ACCEPTED
         self.run(altitude_m / 2.0 + 2.0, heartbeat=True)
         assert abs(self.pos[vehicle, 2] - altitude_m) < 0.1
 
@@ -60,14 +62,14 @@ def test_arming_is_refused_in_modes_arducopter_refuses(mode: int) -> None:
     f = PointFleet(1)
     f.pilot.set_mode(0, mode, f.pos[0])
     answer = f.pilot.arm(0, f.pos[0], 16.0)
-    assert answer.result == ap.FAILED and "Mode not armable" in answer.text
+    assert answer.result == FAILED and "Mode not armable" in answer.text
     assert not f.pilot.armed[0]
 
 
 def test_unknown_mode_fails_and_keeps_the_mode() -> None:
     f = PointFleet(1)
     answer = f.pilot.set_mode(0, CopterMode.AUTO, f.pos[0])
-    assert answer.result == ap.FAILED and "not available" in answer.text
+    assert answer.result == FAILED and "not available" in answer.text
     assert f.pilot.mode[0] == CopterMode.STABILIZE
 
 
@@ -75,20 +77,20 @@ def test_prearm_checks_refuse_a_low_battery_unless_forced() -> None:
     f = PointFleet(1)
     f.pilot.set_mode(0, CopterMode.GUIDED, f.pos[0])
     low = f.pilot.arm(0, f.pos[0], 10.0)
-    assert low.result == ap.FAILED and low.text.startswith("PreArm: Battery")
-    assert f.pilot.arm(0, f.pos[0], 10.0, force=True).result == ap.ACCEPTED
+    assert low.result == FAILED and low.text.startswith("PreArm: Battery")
+    assert f.pilot.arm(0, f.pos[0], 10.0, force=True).result == ACCEPTED
 
 
 def test_takeoff_needs_armed_guided_and_a_higher_altitude() -> None:
     f = PointFleet(1)
-    assert f.pilot.takeoff(0, 10.0, f.pos[0]).result == ap.TEMPORARILY_REJECTED  # not armed
+    assert f.pilot.takeoff(0, 10.0, f.pos[0]).result == TEMPORARILY_REJECTED  # not armed
     f.pilot.arm(0, f.pos[0], 16.0)
     assert f.pilot.takeoff(0, 10.0, f.pos[0]).text == "Takeoff: only in GUIDED"
     f.pilot.set_mode(0, CopterMode.GUIDED, f.pos[0])
-    assert f.pilot.takeoff(0, 0.2, f.pos[0]).result == ap.DENIED
-    assert f.pilot.takeoff(0, 150.0, f.pos[0]).result == ap.DENIED  # above the 100 m fence
-    assert f.pilot.takeoff(0, float("nan"), f.pos[0]).result == ap.DENIED
-    assert f.pilot.takeoff(0, 10.0, f.pos[0]).result == ap.ACCEPTED
+    assert f.pilot.takeoff(0, 0.2, f.pos[0]).result == DENIED
+    assert f.pilot.takeoff(0, 150.0, f.pos[0]).result == DENIED  # above the 100 m fence
+    assert f.pilot.takeoff(0, float("nan"), f.pos[0]).result == DENIED
+    assert f.pilot.takeoff(0, 10.0, f.pos[0]).result == ACCEPTED
     f.run(7.0)
     assert abs(f.pos[0, 2] - 10.0) < 0.1 and not f.pilot.taking_off[0]
     assert any(t.startswith("Takeoff complete") for t in f.texts())
@@ -178,8 +180,8 @@ def test_a_target_beyond_the_fence_is_pulled_inside_it(x: float, y: float, z: fl
 def test_disarm_in_flight_needs_the_force_code() -> None:
     f = PointFleet(1)
     f.airborne_in_guided()
-    assert f.pilot.disarm(0, f.pos[0]).result == ap.DENIED and f.pilot.armed[0]
-    assert f.pilot.disarm(0, f.pos[0], force=True).result == ap.ACCEPTED and not f.pilot.armed[0]
+    assert f.pilot.disarm(0, f.pos[0]).result == DENIED and f.pilot.armed[0]
+    assert f.pilot.disarm(0, f.pos[0], force=True).result == ACCEPTED and not f.pilot.armed[0]
 
 
 def test_rtl_climbs_returns_home_lands_and_disarms() -> None:
@@ -188,7 +190,7 @@ def test_rtl_climbs_returns_home_lands_and_disarms() -> None:
     for _ in range(60):
         f.pilot.guided_target(0, np.array([40.0, 30.0, 8.0]), None, None, None)
         f.run(0.1, heartbeat=True)
-    assert f.pilot.rtl(0, f.pos[0]).result == ap.ACCEPTED
+    assert f.pilot.rtl(0, f.pos[0]).result == ACCEPTED
     top = 0.0
     for _ in range(600):
         f.run(0.1, heartbeat=True)
@@ -227,3 +229,16 @@ def test_a_fence_breach_in_flight_takes_the_fence_action() -> None:
     f.run(0.1, heartbeat=True)
     assert f.pilot.failsafe[0] & ap.FS_FENCE and f.pilot.mode[0] == CopterMode.RTL
     assert "Fence breach (circle): RTL" in f.texts()
+
+
+def test_fence_breaches_follow_the_fence_type_bits() -> None:
+    params = ParamTable(3, np.arange(1, 4))
+    pos = np.array([[0.0, 0.0, 150.0], [400.0, 0.0, 10.0], [0.0, 0.0, 10.0]])  # high, far, inside
+    alt_out, circle_out = geofence.breaches(params, pos)
+    assert alt_out.tolist() == [True, False, False] and circle_out.tolist() == [False, True, False]
+    params.set(0, "FENCE_TYPE", 2)  # circle only
+    params.set(1, "FENCE_ENABLE", 0)
+    alt_out, circle_out = geofence.breaches(params, pos)
+    assert not alt_out.any() and not circle_out.any()
+    assert not geofence.fence_on(params, 0, 1) and geofence.fence_on(params, 0, 2)
+    assert not geofence.fence_on(params, 1, 2) and geofence.fence_on(params, 2, 1)

@@ -14,7 +14,10 @@ from hypothesis import strategies as st
 from covernet.errors import GainError
 from covernet.gains import discretize, gains_from_poles
 from fleet.frames import rotation_map
-from sitl.dynamics import GRAVITY_M_S2, Airframe, Battery, LinearFleet4, QuadrotorFleet14
+from sitl.airframe import GRAVITY_M_S2, Airframe
+from sitl.battery import Battery
+from sitl.linear import LinearFleet4
+from sitl.quadrotor import QuadrotorFleet14
 
 AIRFRAME = Airframe()
 GAINS = gains_from_poles([-2.0] * 4)
@@ -401,3 +404,22 @@ def test_battery_empties_to_zero_percent() -> None:
         battery.step(60.0, [AIRFRAME.weight_n * 1.2], [True])
     assert battery.remaining_pct[0] == 0.0
     assert battery.voltage_v[0] < 4 * 3.3
+
+
+# ---------------------------------------------------------------------------------------------
+# the sitl.dynamics facade
+
+
+def test_dynamics_module_gathers_the_models() -> None:
+    import sitl.dynamics
+
+    moved = {
+        "GRAVITY_M_S2": GRAVITY_M_S2,
+        "Airframe": Airframe,
+        "Battery": Battery,
+        "LinearFleet4": LinearFleet4,
+        "QuadrotorFleet14": QuadrotorFleet14,
+    }
+    assert sorted(sitl.dynamics.__all__) == sorted(moved)
+    for name, obj in moved.items():
+        assert getattr(sitl.dynamics, name) is obj

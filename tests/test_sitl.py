@@ -320,7 +320,7 @@ def test_a_client_past_the_limit_waits_for_a_silent_place(sitl) -> None:
     """With every place taken by clients heard within CLIENT_REPLACE_S, a newcomer gets nothing
     (neither obeyed nor answered); once one of them falls silent, the newcomer takes its place
     (short-lived tools come and go without exhausting the vehicle)."""
-    from sitl.server import CLIENT_REPLACE_S, MAX_CLIENTS
+    from sitl.clients import CLIENT_REPLACE_S, MAX_CLIENTS
 
     time.sleep(CLIENT_REPLACE_S)  # earlier tests' clients of this vehicle fall silent
     held = [client(sitl, 8) for _ in range(MAX_CLIENTS)]
@@ -533,7 +533,8 @@ def test_a_flood_of_heavy_zone_queries_never_holds_up_the_physics(tmp_path: Path
         gaps = [b - a for a, b in itertools.pairwise(stamps)]
         assert len(answered) >= 4, answered  # the flood was answered (each answer: every target)
         assert all(n > 200_000 * 32 for n in answered)
-        assert len(stamps) > 20 and max(gaps) < 0.5, (len(stamps), max(gaps, default=None))
+        # GLOBAL_POSITION_INT streams at 4 Hz: 20 in the 5 s, none of them late by a physics stall
+        assert len(stamps) >= 18 and max(gaps) < 0.5, (len(stamps), max(gaps, default=None))
     finally:
         stop.set()
         c.close()

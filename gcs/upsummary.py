@@ -1,0 +1,161 @@
+"""The summary of a ``gcs up`` flight: what the sitl and bridges reported on exit, the
+``covernet.up/1`` document (``gcs up --json``) and its text on stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gcs import report
+from gcs.braking import braking_warnings
+from gcs.console import num
+
+if TYPE_CHECKING:
+    from gcs.daemon import GroundStation
+
+
+def stats_files(work: Path, n: int) -> dict:
+    """What the sitl and the bridges reported on exit (their ``--stats-json`` files in ``work``).
+
+    Returns:
+        ``sitl``: the sitl's own file; ``bridges``: the bridges' figures summed up (setpoint
+        rates in Hz, misses in %, latency and reaction in ms, counts). Either is absent when
+        nothing reported it.
+    """
+    out: dict = {}
+    sitl = work / "sitl.json"
+    if sitl.is_file():
+        out["sitl"] = json.loads(sitl.read_text())
+    bridges = []
+    for path in sorted(work.glob("bridge*.json")):
+        bridges.extend(json.loads(path.read_text())["bridges"])
+    if bridges:
+        lat = np.concatenate(
+            [np.asarray(b["latency_ms"], dtype=float) for b in bridges if b["latency_ms"]] or [np.zeros(0)]
+        )
+        react = np.concatenate(
+            [np.asarray(b.get("reaction_ms", []), dtype=float) for b in bridges] or [np.zeros(0)]
+        )
+        rates = [b["setpoints"] / b["active_wall_s"] for b in bridges if b["active_wall_s"] > 0]
+        sent, due = sum(b["setpoints"] for b in bridges), sum(b["due"] for b in bridges)
+        out["bridges"] = {
+            "reported": len(bridges),
+            "setpoint_rate_hz_min": round(min(rates), 3) if rates else None,
+            "setpoint_rate_hz_median": round(float(np.median(rates)), 3) if rates else None,
+            "setpoints": sent,
+            "due": due,
+            "missed_pct": round(100.0 * max(0, due - sent) / due, 3) if due else None,
+            "latency_ms_p50": round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
+            "latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
+            "reaction_ms_p50": round(float(np.percentile(react, 50)), 3) if len(react) else None,
+            "reaction_ms_p99": round(float(np.percentile(react, 99)), 3) if len(react) else None,
+            "decisions": sum(b["decisions"] for b in bridges),
+            "sensor_queries": sum(b["queries"] for b in bridges),
+            "stale_holds": sum(b["stale_events"] for b in bridges),
+            "separation_acts": sum(b.get("separation_acts", 0) for b in bridges),
+            "nearby_stale": sum(b.get("nearby_stale", 0) for b in bridges),
+        }
+    return out
+
+
+def up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str, stats: dict) -> dict:
+    """The ``covernet.up/1`` summary of a flight (the shape of ``gcs simulate``'s file).
+
+    Args:
+        gs: the ground station that flew it.
+        resources: by process kind, the supervisor's CPU seconds and peak RSS (MB); an entry
+            ``_coverage_cores`` (cores while covering) is taken out of it.
+        wall_s: the command's wall time, s.
+        reason: why the flight ended.
+        stats: :func:`stats_files` of the flight.
+    """
+    plan = gs.plan
+    agents = report.agents_section(plan)
+    pos = gs.vehicles.positions()
+    for entry in agents:
+        p = pos[entry["id"] - 1]
+        entry["final_position"] = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
+    coverage_cores = resources.pop("_coverage_cores", None)
+    truth = stats.get("sitl", {})
+    flight = gs.flight_metrics()
+    if flight and truth.get("min_separation_m") is not None:
+        # the simulation knows the truth: report it, and what the gcs saw next to it
+        start = gs.coverage_start_sim_s or 0.0
+        flight["min_separation_observed_m"] = flight["min_separation_m"]
+        flight["min_separation_observed"] = flight["min_separation"]
+        flight["min_separation_m"] = flight["min_horizontal_separation_m"] = truth["min_separation_m"]
+        flight["min_separation"] = {
+            "t_s": round(truth["min_separation_t_s"] - start, 3),
+            "agents": truth["min_separation_agents"],
+            "source": "sitl: horizontal, airborne vehicles at one altitude, every physics step, whole flight",
+        }
+    total_cpu = round(sum(r["cpu_s"] for r in resources.values()), 2)
+    return {
+        "format": "covernet.up/1",
+        "fleet": gs.fleet.name,
+        "fleet_file": str(gs.fleet.path),
+        "outcome": reason,
+        "mission": report.mission_section(gs.fleet),
+        "plan": report.plan_section(plan, gs.targets, 0.0),
+        "agents": agents,
+        "flight": flight,
+        "events": gs.events,
+        "processes": stats,
+        "resources": {
+            "by_kind": resources,
+            "total_cpu_s": total_cpu,
+            "wall_s": round(wall_s, 2),
+            "mean_cores": round(total_cpu / wall_s, 3) if wall_s > 0 else None,
+            "coverage_cores": coverage_cores,
+        },
+    }
+
+
+def print_summary(doc: dict) -> None:
+    """The summary of an :func:`up_document` on stderr: warnings, convergence, separation,
+    resources, setpoint rates and the sitl's pace."""
+    f = doc["flight"]
+    r = doc["resources"]
+    lines = ["", "summary"]
+    if "plan" in doc:
+        lines += [f"  {note}" for note in report.plan_notes(doc) if note.startswith("WARNING")]
+    if f and f.get("braking"):
+        lines += [f"  WARNING: {line}" for line in braking_warnings(f["braking"])]
+    if f:
+        lines += [
+            f"  converged to 0.5 m of the plan at {num(f.get('converged_0p5_s'))} s, to 0.1 m at {num(f.get('converged_0p1_s'))} s (from coverage start)",
+            f"  worst final error to the plan {num(f.get('final_max_error_m'))} m; minimum separation {num(f.get('min_separation_m'))} m "
+            f"(agents {f.get('min_separation', {}).get('agents')} at {num(f.get('min_separation', {}).get('t_s'))} s); "
+            f"as the gcs saw it {num(f.get('min_separation_observed_m'))} m",
+        ]
+        if (f.get("largest_view_gap_s") or 0.0) > 1.0:
+            lines.append(
+                f"  the gcs's view of the fleet had a gap of {num(f['largest_view_gap_s'])} s "
+                "(the gcs was starved of CPU or lost the links): its settle times are that uncertain"
+            )
+    for kind, e in r["by_kind"].items():
+        lines.append(
+            f"  {kind:<13} {e['processes']:>3} process(es)  CPU {e['cpu_s']:8.1f} s  peak RSS {e['peak_rss_mb_max']:.0f} MB each, {e['peak_rss_mb_total']:.0f} MB in all"
+        )
+    lines.append(
+        f"  total CPU {r['total_cpu_s']} s over {r['wall_s']} s: {r['mean_cores']} cores on average, "
+        f"{r['coverage_cores']} cores while covering (all processes, from 5 s into coverage)"
+    )
+    b = doc.get("processes", {}).get("bridges")
+    if b:
+        lines.append(
+            f"  setpoints: median {b['setpoint_rate_hz_median']} Hz per vehicle (min {b['setpoint_rate_hz_min']}), "
+            f"{b['missed_pct']} % missed; neighbour state -> setpoint p50 {b['latency_ms_p50']} ms, p99 {b['latency_ms_p99']} ms "
+            f"from publication (p50 {b['reaction_ms_p50']} ms, p99 {b['reaction_ms_p99']} ms from arrival)"
+        )
+    sitl = doc.get("processes", {}).get("sitl")
+    if sitl:
+        lines.append(
+            f"  sitl: {sitl['real_time_factor']}x real time over the run, {sitl['overruns']} overruns"
+        )
+    print("\n".join(lines), file=sys.stderr)
