@@ -30,22 +30,27 @@ Run: ``python -m bench.bench_method [--quick] [--json PATH]``.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import math
-import os
-import platform
-import statistics
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import osqp
-import scipy
 
+from bench.benchutil import (
+    cap_memory,
+    default_memory_gb,
+    format_seconds,
+    machine_info,
+    progress,
+    summary,
+    time_calls,
+    verdict,
+)
+from bench.method_report import FleetReport, Row, render, to_json
 from covernet import metrics
 from covernet.gains import gains_from_poles
 from covernet.law import STATE_OK, Decision, FleetLaw, FollowerLaw
@@ -73,8 +78,6 @@ SEED = 12345
 GOAL_PLAN_57_MS = 5.0
 GOAL_FLIGHT_57_S = 0.5
 GOAL_PLAN_13120_S = 2.0
-
-_STARTED = time.perf_counter()
 
 
 @dataclass(frozen=True)
@@ -105,143 +108,6 @@ class FleetSpec:
     dry_run_budget_s: float = math.inf
     plan_goal_ms: float | None = None
     flight_goal_s: float | None = None
-
-
-@dataclass
-class Row:
-    """One measurement, as printed and as written to JSON.
-
-    Attributes:
-        metric: what was measured.
-        value: the figure (None when it could not be measured).
-        unit: of ``value``.
-        detail: how it was measured, or why it was not.
-        goal: the goal as text ("" for none).
-        verdict: "PASS", "MISS" or "" (no goal).
-        raw: extra numbers for the JSON report.
-    """
-
-    metric: str
-    value: float | None
-    unit: str
-    detail: str = ""
-    goal: str = ""
-    verdict: str = ""
-    raw: dict = field(default_factory=dict)
-
-
-@dataclass
-class FleetReport:
-    """Everything measured on one fleet."""
-
-    label: str
-    layers: int
-    agents: int
-    followers: int
-    targets: int
-    rows: list[Row] = field(default_factory=list)
-
-
-def progress(message: str) -> None:
-    """A progress line on stderr, stamped with the seconds since the script started."""
-    print(f"[{time.perf_counter() - _STARTED:7.1f} s] {message}", file=sys.stderr, flush=True)
-
-
-def verdict(value: float | None, limit: float | None) -> str:
-    """ "PASS" if ``value < limit``, "MISS" otherwise, "" when there is no goal."""
-    if limit is None:
-        return ""
-    return "PASS" if value is not None and value < limit else "MISS"
-
-
-def time_calls(
-    call: Callable[[int], object], repeats: int, warm_up: Callable[[], object] | None
-) -> list[float]:
-    """Seconds of each of ``repeats`` calls ``call(k)``, after one warm-up.
-
-    Args:
-        call: the timed work; ``k`` is the repeat number (to pick precomputed inputs).
-        repeats: timed calls.
-        warm_up: the untimed first call; None: ``call(repeats)`` (inputs need ``repeats + 1``).
-    """
-    if warm_up is None:
-        call(repeats)
-    else:
-        warm_up()
-    out = []
-    for k in range(repeats):
-        t0 = time.perf_counter()
-        call(k)
-        out.append(time.perf_counter() - t0)
-    return out
-
-
-def summary(samples: list[float]) -> dict:
-    """Median, mean, min, max and p90 of timing samples, seconds."""
-    ordered = sorted(samples)
-    return {
-        "n": len(samples),
-        "median_s": statistics.median(ordered),
-        "mean_s": statistics.fmean(ordered),
-        "min_s": ordered[0],
-        "max_s": ordered[-1],
-        "p90_s": ordered[min(len(ordered) - 1, math.ceil(0.9 * len(ordered)) - 1)],
-    }
-
-
-def machine_info() -> dict:
-    """Platform, CPU model, cores, interpreter and library versions, date."""
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {
-        "date": dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "usable_cores": usable,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "osqp": osqp.__version__,
-    }
-
-
-def cap_memory(gigabytes: float) -> str:
-    """Cap this process's address space so that an oversized allocation raises MemoryError.
-
-    Returns:
-        A description of the cap for the report.
-    """
-    try:
-        import resource
-    except ImportError:
-        return "none (no resource module)"
-    limit = int(gigabytes * 2**30)
-    _, hard = resource.getrlimit(resource.RLIMIT_AS)
-    if hard != resource.RLIM_INFINITY:
-        limit = min(limit, hard)
-    resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
-    return f"{limit / 2**30:.1f} GiB address space"
-
-
-def default_memory_gb() -> float:
-    """80 % of the memory available at the start (16 GiB if it cannot be read): other processes
-    may hold the rest, and the kernel's OOM killer would end the whole run."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return 0.8 * int(line.split()[1]) / 2**20
-    except OSError:
-        pass
-    return 16.0
 
 
 # --- the fleets -----------------------------------------------------------------------------
@@ -552,82 +418,6 @@ def bench_fleet(spec: FleetSpec, rng: np.random.Generator) -> FleetReport:
 
 
 # --- output ---------------------------------------------------------------------------------
-
-
-def format_seconds(seconds: float) -> str:
-    """A duration in the unit that suits it: "12.3 ms", "4.56 s"."""
-    if seconds >= 1.0:
-        return f"{seconds:.3g} s"
-    if seconds >= 1e-3:
-        return f"{seconds * 1e3:.3g} ms"
-    return f"{seconds * 1e6:.3g} µs"
-
-
-def format_value(value: float | None) -> str:
-    """Three significant figures, thousands separated; "-" for None."""
-    if value is None:
-        return "-"
-    if value >= 1000:
-        return f"{value:,.0f}"
-    if value >= 100:
-        return f"{value:.0f}"
-    if value >= 10:
-        return f"{value:.1f}"
-    if value >= 1:
-        return f"{value:.2f}"
-    return f"{value:.3g}"
-
-
-def render(machine: dict, memory: str, reports: list[FleetReport]) -> str:
-    """The whole report as aligned text."""
-    averages = machine["load_average"] or []
-    load = ", ".join(f"{x:.2f}" for x in averages) or "unknown"
-    busy = ": other processes were using the CPU" if averages and averages[0] >= 0.5 else ""
-    lines = [
-        "covernet method benchmark",
-        f"  date      {machine['date']}",
-        f"  machine   {machine['platform']}",
-        f"  cpu       {machine['cpu']}, {machine['cores']} cores ({machine['usable_cores']} usable)",
-        f"  python    {machine['python']}   numpy {machine['numpy']}   scipy {machine['scipy']}"
-        f"   osqp {machine['osqp']}",
-        f"  memory    capped at {memory}",
-        f"  load      {load} (1, 5, 15 min averages at the start){busy}",
-        "",
-        "fleets: square (-50,-50)..(50,50), core (0,0), leaders at 10 m; ellipse targets",
-    ]
-    for r in reports:
-        lines.append(
-            f"  {r.label:>14}  {r.layers} layers, {r.followers:>6,} followers, {r.targets:>9,} targets"
-        )
-    header = ("fleet", "measurement", "value", "unit", "goal", "result", "how")
-    table = [header]
-    for r in reports:
-        for k, row in enumerate(r.rows):
-            name = r.label if k == 0 else ""
-            table.append(
-                (name, row.metric, format_value(row.value), row.unit, row.goal, row.verdict, row.detail)
-            )
-        table.append(None)
-    widths = [max(len(t[c]) for t in table if t is not None) for c in range(len(header) - 1)]
-    right = {2}
-    lines.append("")
-    for t in table:
-        if t is None:
-            lines.append("")
-            continue
-        cells = [t[c].rjust(w) if c in right else t[c].ljust(w) for c, w in enumerate(widths)]
-        lines.append("  ".join([*cells, t[-1]]).rstrip())
-        if t is header:
-            lines.append("  ".join("-" * w for w in widths) + "  " + "-" * 3)
-    goals = [row for r in reports for row in r.rows if row.verdict]
-    passed = sum(row.verdict == "PASS" for row in goals)
-    lines.append(f"goals: {passed} of {len(goals)} met")
-    return "\n".join(lines)
-
-
-def to_json(machine: dict, memory: str, reports: list[FleetReport]) -> dict:
-    """The report as JSON-ready data."""
-    return {"machine": machine, "memory_cap": memory, "fleets": [asdict(r) for r in reports]}
 
 
 # --- entry point ----------------------------------------------------------------------------

@@ -2,8 +2,8 @@
 
 Small messages are JSON objects (readable by any client), each defined once as a ``msgspec``
 Struct: it validates types and bounds as it decodes, and generates the JSON schema the flight
-log carries (:func:`json_schema`). Target lists, which can hold many thousands of points, are a
-little binary block. Every decoder raises :class:`CodecError` on anything invalid, naming the
+log carries (:func:`fleet.schemas.json_schema`). Target lists, which can hold many thousands of
+points, are a little binary block. Every decoder raises :class:`CodecError` on anything invalid, naming the
 field: a hostile or malformed payload never reaches the callers as a wrong value.
 
 The messages are defined here (agent state, coverage), in :mod:`fleet.missioncodec` (the

@@ -42,9 +42,9 @@ from fleet.errors import FleetFileError
 # the `X as X` imports are re-exports: callers import these names from fleet.fleetfile
 from fleet.fleetmodel import Fleet as Fleet
 from fleet.fleetmodel import Home as Home
-from fleet.fleetmodel import Mission as Mission
+from fleet.fleetmodel import MissionSpec as MissionSpec
 from fleet.fleetmodel import Vehicle as Vehicle
-from fleet.fleetmodel import World as World
+from fleet.fleetmodel import WorldSpec as WorldSpec
 from fleet.fleetmodel import ZenohSettings as ZenohSettings
 from fleet.fleetmodel import builtin_for as builtin_for
 from fleet.fleetmodel import polygon_inradius as polygon_inradius
@@ -64,7 +64,7 @@ NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 MAX_SYSTEM_ID = 254  # 255 is the ground station
 
 
-def _network(path: Path, mission: Mission) -> Network:
+def _network(path: Path, mission: MissionSpec) -> Network:
     try:
         return build_network(
             mission.boundary, mission.core, mission.layers, mission.altitude_m, mission.faces
@@ -189,7 +189,7 @@ def _vehicles(path: Path, data: Any, network: Network) -> tuple[Vehicle, ...]:
     return tuple(vehicles)
 
 
-def _world(path: Path, data: Any, dim: int) -> World:
+def _world(path: Path, data: Any, dim: int) -> WorldSpec:
     t = Table(path, "world", data)
     spec = t.get("targets", "ellipse", "str")
     target_path = None
@@ -216,7 +216,7 @@ def _world(path: Path, data: Any, dim: int) -> World:
         h.fail("longitude_deg", f"must lie in [-180, 180] (got {lon})")
     h.finish()
     t.finish()
-    return World(spec, target_path, int(count), int(seed), Home(float(lat), float(lon), float(alt)))
+    return WorldSpec(spec, target_path, int(count), int(seed), Home(float(lat), float(lon), float(alt)))
 
 
 def _zenoh(path: Path, data: Any) -> ZenohSettings:

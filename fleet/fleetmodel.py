@@ -24,7 +24,7 @@ from fleet.errors import FleetFileError
 
 
 @dataclass(frozen=True)
-class Mission:
+class MissionSpec:
     """The ``[mission]`` table.
 
     Attributes:
@@ -87,7 +87,7 @@ class Home:
 
 
 @dataclass(frozen=True)
-class World:
+class WorldSpec:
     """The ``[world]`` table: the targets no agent is given, and where home is."""
 
     targets: str
@@ -111,10 +111,10 @@ class Fleet:
 
     path: Path
     name: str
-    mission: Mission
+    mission: MissionSpec
     network: Network
     vehicles: tuple[Vehicle, ...]
-    world: World
+    world: WorldSpec
     zenoh: ZenohSettings
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
     #: The MAVLink 2 signing key of every vehicle link (``[vehicles] signing_key_file``), or None.
@@ -156,7 +156,7 @@ class Fleet:
             raise FleetFileError(f"{where}: {exc}") from None
 
 
-def builtin_for(shape: str, mission: Mission, network: Network, count: int, seed: int) -> Targets:
+def builtin_for(shape: str, mission: MissionSpec, network: Network, count: int, seed: int) -> Targets:
     """A built-in shape placed around the core, scaled to the polytope's inradius about it."""
     leaders = network.leader_positions
     core = leaders[-1]

@@ -1,7 +1,7 @@
 """The flight log's own messages, beside the fleet's Zenoh payloads (:mod:`fleet.codecs`):
 the ground truth (Algorithm 1's plan and the world's targets, which no agent is given) and the
 ground station's events. Each is defined once, as a ``msgspec`` Struct; the log's JSON schemas
-are generated from these definitions (:func:`fleet.codecs.json_schema`)."""
+are generated from these definitions (:func:`fleet.schemas.json_schema`)."""
 
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ from covernet.errors import GainError
 from covernet.gains import Gains, gains_from_poles
 from covernet.separation import SeparationParams
 from fleet.codecs import GCS_LOSS_POLICIES, SETPOINT_RATE_HZ_RANGE
-from fleet.fleetmodel import Mission
+from fleet.fleetmodel import MissionSpec
 from fleet.tomltable import Table
 
 #: Quadruple real poles of the tracking law, rad/s, when the fleet file gives none: leaders
@@ -56,7 +56,7 @@ def _gains(table: Table, fallback: Gains | None) -> Gains:
     raise AssertionError("unreachable")
 
 
-def mission_table(path: Path, data: Any) -> Mission:
+def mission_table(path: Path, data: Any) -> MissionSpec:
     """The ``[mission]`` table ``data`` of the fleet file at ``path``, validated.
 
     Raises:
@@ -110,7 +110,7 @@ def mission_table(path: Path, data: Any) -> Mission:
     if on_gcs_loss not in GCS_LOSS_POLICIES:
         t.fail("on_gcs_loss", f"must be 'continue' or 'hold' (got {on_gcs_loss!r})")
     t.finish()
-    return Mission(
+    return MissionSpec(
         boundary=boundary,
         core=core,
         layers=int(layers),

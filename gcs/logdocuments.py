@@ -69,7 +69,7 @@ def network_table(fleet: Fleet) -> list[dict[str, Any]]:
     ]
 
 
-def plan_document(plan: Plan) -> PlanMessage:
+def plan_message(plan: Plan) -> PlanMessage:
     """The ``covernet.Plan`` message: desired positions and weights of every agent."""
     net = plan.network
     agents = []

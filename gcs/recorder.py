@@ -62,7 +62,7 @@ from gcs.logdocuments import FLEET_METADATA as FLEET_METADATA
 from gcs.logdocuments import LOG_FORMAT as LOG_FORMAT
 from gcs.logdocuments import fleet_metadata
 from gcs.logdocuments import network_table as network_table
-from gcs.logdocuments import plan_document as plan_document
+from gcs.logdocuments import plan_message as plan_message
 from gcs.logdocuments import targets_document as targets_document
 from gcs.mcapwriter import ChunkedWriter
 from gcs.mission import mission_for
@@ -160,7 +160,7 @@ class FlightRecorder:
                 "/ground_truth/plan",
                 "covernet.Plan",
                 t_ns,
-                plan_document(plan).encode(),
+                plan_message(plan).encode(),
                 {**_GROUND_TRUTH_META, "csv_rows": "agents"},
             )
             self._write(

@@ -131,7 +131,11 @@ def print_summary(doc: dict) -> None:
             f"  converged to 0.5 m of the plan at {num(f.get('converged_0p5_s'))} s, to 0.1 m at {num(f.get('converged_0p1_s'))} s (from coverage start)",
             f"  worst final error to the plan {num(f.get('final_max_error_m'))} m; minimum separation {num(f.get('min_separation_m'))} m "
             f"(agents {f.get('min_separation', {}).get('agents')} at {num(f.get('min_separation', {}).get('t_s'))} s); "
-            f"as the gcs saw it {num(f.get('min_separation_observed_m'))} m",
+            + (
+                f"as the gcs saw it {num(f['min_separation_observed_m'])} m"
+                if f.get("min_separation_observed_m") is not None
+                else "as the gcs saw it (the sitl reported no ground truth)"
+            ),
         ]
         if (f.get("largest_view_gap_s") or 0.0) > 1.0:
             lines.append(

@@ -16,7 +16,7 @@ from fleet.fleetfile import Fleet
 from fleet.zsession import ZenohUnavailableError, open_client
 from sitl.server import VehicleServer
 from sitl.simulator import FleetSim
-from sitl.world import ProximityService, SensorService, SeparationWatch, World
+from sitl.world import ProximityService, SensorService, SeparationWatch, TargetSensor
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ class Sitl:
     def _attach_world(self) -> None:
         f = self.fleet
         targets = f.targets(self.options.targets_override)
-        world = World(
+        world = TargetSensor(
             targets,
             f.mission.dim,
             f.mission.regeneration_sigma_m,

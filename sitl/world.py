@@ -25,7 +25,7 @@ from fleet.codecs import MAX_QUERY_BYTES, CodecError, Nearby, ZoneQuery, ZoneTar
 log = logging.getLogger(__name__)
 
 
-class World:
+class TargetSensor:
     """The targets and the zone sensor.
 
     Args:
@@ -109,7 +109,7 @@ class SensorService:
         world: the world to sense.
     """
 
-    def __init__(self, session, fleet_name: str, world: World) -> None:
+    def __init__(self, session, fleet_name: str, world: TargetSensor) -> None:
         self.world = world
         self.stats = SensorStats()
         self._lock = threading.Lock()

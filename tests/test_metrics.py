@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
@@ -212,6 +212,8 @@ def test_unsettled_names_every_agent_off_its_plan_and_which_stopped_closing(agen
     5 s (in a direction ``angle``), and jitters by ``jitter`` m on the way: exactly those over
     0.1 m are named, farthest first, stalled exactly when they closed slower than 0.05 m/s,
     whatever the jitter (a vehicle circling in place is not on its way)."""
+    # an agent ending at the threshold itself is on one side or the other by a rounding of cos/sin
+    assume(all(abs(a[0] - 0.1) > 1e-9 for a in agents))
     t = np.arange(0.0, 20.01, 0.05)
     desired = np.zeros((len(agents), 3))
     pos = np.zeros((len(t), len(agents), 3))

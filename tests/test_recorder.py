@@ -25,7 +25,7 @@ from fleet.fleetfile import Fleet, load
 from gcs import foxglove
 from gcs.logread import LogScan
 from gcs.offline import make_plan
-from gcs.recorder import FLEET_METADATA, FlightRecorder, dry_run_mission, plan_document, record_dry_run
+from gcs.recorder import FLEET_METADATA, FlightRecorder, dry_run_mission, plan_message, record_dry_run
 
 SCHEMA_DIR = REPO / "gcs" / "schemas"
 
@@ -138,7 +138,7 @@ def test_round_trip_of_every_record(tmp_path: Path, small: Fleet) -> None:
     ((_, doc),) = by_topic["/agents/coverage"]
     assert Coverage.decode(json.dumps(doc).encode()) == Coverage.decode(w["cov"].encode())
     ((_, plan_doc),) = by_topic["/ground_truth/plan"]
-    assert plan_doc == json.loads(plan_document(w["plan"]).encode())
+    assert plan_doc == json.loads(plan_message(w["plan"]).encode())
     assert plan_doc["known_to_agents"] is False
     ((_, tg),) = by_topic["/ground_truth/targets"]
     assert tg["known_to_agents"] is False and tg["count"] == len(w["targets"])

@@ -81,16 +81,16 @@ def test_a_zone_with_targets_only_on_its_boundary_is_regenerated_as_in_the_plan(
     the plan used; a widened query still returns the targets, for a moving zone."""
     from covernet.targets import Targets
     from fleet.codecs import ZoneQuery
-    from sitl.world import World
+    from sitl.world import TargetSensor
 
     zone = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
     on_faces = np.array([[5.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 5.0, 0.0], [30.0, 30.0, 0.0]])
-    world = World(Targets(on_faces, np.ones(4)), 2, epsilon=1e-3)
+    world = TargetSensor(Targets(on_faces, np.ones(4)), 2, epsilon=1e-3)
     exact = world.sense(ZoneQuery(zone, 0.0))
     assert exact.regenerated and (geometry.barycentric_in(exact.positions[:, :2], zone) > 0.0).all()
     wide = world.sense(ZoneQuery(zone, 2.0))
     assert not wide.regenerated and len(wide.positions) == 3
-    one_inside = World(Targets(np.vstack([on_faces, [[2.0, 2.0, 0.0]]]), np.ones(5)), 2, epsilon=1e-3)
+    one_inside = TargetSensor(Targets(np.vstack([on_faces, [[2.0, 2.0, 0.0]]]), np.ones(5)), 2, epsilon=1e-3)
     assert not one_inside.sense(ZoneQuery(zone, 0.0)).regenerated  # one inside: the targets
     # asked for its regeneration (a zone short of one target's worth blends it in): the
     # regeneration of the zone itself, the one the plan computes, whatever it holds
