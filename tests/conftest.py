@@ -34,3 +34,11 @@ def pentagon26() -> Network:
 @pytest.fixture(scope="session")
 def ellipse_targets() -> Targets:
     return builtin("ellipse", seed=1)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A whole live fleet's flight (``support.LIVE_FLIGHT``) is slow: ``-m "not slow"`` leaves it
+    to the full suite."""
+    for item in items:
+        if item.get_closest_marker("flaky") is not None:
+            item.add_marker(pytest.mark.slow)

@@ -47,6 +47,7 @@ def test_plan_writes_the_issue_shape(tmp_path: Path) -> None:
     assert "flight" not in doc
 
 
+@pytest.mark.slow
 def test_simulate_converges_and_plots(tmp_path: Path) -> None:
     out = tmp_path / "sim.json"
     plots = tmp_path / "plots"
@@ -74,6 +75,7 @@ def test_simulate_converges_and_plots(tmp_path: Path) -> None:
         assert np.linalg.norm(np.subtract(agent["final_position"], agent["desired_position"])) < 0.1
 
 
+@pytest.mark.slow
 def test_the_paper_s_loop_converges_as_the_paper_says(tmp_path: Path) -> None:
     """The paper's 4th-order loop on the raw setpoints (no autopilot limits): about 12 s."""
     out = tmp_path / "paper.json"
@@ -86,6 +88,7 @@ def test_the_paper_s_loop_converges_as_the_paper_says(tmp_path: Path) -> None:
     assert flight["max_speed_m_s"] > 13.0  # faster than the separation's physics keeps up with
 
 
+@pytest.mark.slow
 def test_targets_override_replaces_the_world(tmp_path: Path) -> None:
     csv = tmp_path / "t.csv"
     write_csv(builtin("triangle", count=300, seed=9, scale_m=50.0), csv)
@@ -139,6 +142,7 @@ def test_other_entry_points_answer_help(program: str) -> None:
     assert proc.returncode == 0 and "usage" in proc.stdout
 
 
+@pytest.mark.slow
 def test_every_hostile_file_gets_a_one_line_error_and_exit_2(tmp_path: Path) -> None:
     """What an attacker or a slip of the hand hands the programs: a TOML 100,000 levels deep, a
     boundary at 1e300, a key file that is /dev/zero, a target at 1e300, a negative seed."""

@@ -244,6 +244,7 @@ _GENERATED = {
 }
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     which=st.sampled_from([i for i, (d, _) in enumerate(_VALID) if d in _GENERATED]),

@@ -180,6 +180,7 @@ def test_mixed_gains_agree_per_vehicle() -> None:
 # limits
 
 
+@pytest.mark.slow
 def test_large_step_binds_the_limits_and_still_arrives() -> None:
     start = np.array([[0.0, 0.0, 10.0]])
     setpoint = start + np.array([60.0, 0.0, 0.0])
@@ -328,6 +329,7 @@ def test_attitude_points_the_thrust_axis_along_the_specific_force(model) -> None
 # robustness
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),

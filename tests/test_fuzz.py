@@ -105,6 +105,7 @@ def _blast(port: int, packets: Iterator[bytes], keepalive=None) -> int:
     return sent
 
 
+@pytest.mark.slow
 def test_a_vehicle_survives_1e5_random_mutated_and_hostile_packets(tmp_path: Path) -> None:
     fleet_path = write_fleet(tmp_path / "fleet.toml", free_udp_base(9), layers=1, name="fz")
     port = load(fleet_path).vehicle(1).port

@@ -76,6 +76,7 @@ def test_summary_agrees_with_simulate(dry: tuple[Path, dict]) -> None:
     assert text.returncode == 0 and "converged to 0.5 m at" in text.stdout and "min separation" in text.stdout
 
 
+@pytest.mark.slow
 def test_plot_writes_the_figures(dry: tuple[Path, dict], tmp_path: Path, capsys) -> None:
     log, _ = dry
     out = gcs("log", "plot", str(log), "--out", str(tmp_path), "--agents", "6,7", "--weights", "8")
@@ -132,6 +133,7 @@ def test_export_writes_one_csv_per_channel(dry: tuple[Path, dict], tmp_path: Pat
     assert [r["kind"] for r in rows("events.csv")] == ["coverage-start", "flight-end"]
 
 
+@pytest.mark.slow
 def test_a_log_cut_short_is_summarized_with_a_warning_and_repaired(
     dry: tuple[Path, dict], tmp_path: Path, capsys
 ) -> None:

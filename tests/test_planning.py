@@ -126,6 +126,7 @@ NETS = {
     normalization=st.sampled_from(["weighted", "count"]),
     on_edges=st.booleans(),
 )
+@pytest.mark.slow
 def test_plan_equals_plan_direct(
     name: str, seed: int, count: int, clusters: int, low: float, normalization: str, on_edges: bool
 ) -> None:

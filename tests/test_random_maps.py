@@ -28,7 +28,13 @@ def fleet(tmp_path_factory: pytest.TempPathFactory):
     return loaded
 
 
-@pytest.mark.parametrize("index", range(MAPS))
+#: Maps also flown by ``pytest -m "not slow"`` (the rest only in the full suite).
+QUICK_MAPS = (0, 4, 5)
+
+
+@pytest.mark.parametrize(
+    "index", [i if i in QUICK_MAPS else pytest.param(i, marks=pytest.mark.slow) for i in range(MAPS)]
+)
 def test_a_random_map_keeps_the_separation_and_settles(fleet, index: int) -> None:
     m = fleet.mission
     targets = map_suite(MAPS, m.boundary[:, :2], m.core[:2], first_seed=FIRST_SEED)[index]

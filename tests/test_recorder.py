@@ -342,6 +342,7 @@ while True:  # 50 Hz: every agent's state and a MAVLink message, and a fleet sna
 """
 
 
+@pytest.mark.slow
 def test_a_sigkilled_recorder_loses_at_most_about_a_second(tmp_path: Path, small: Fleet) -> None:
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen(

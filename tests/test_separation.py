@@ -222,6 +222,7 @@ def _way_exists(goal_xy: np.ndarray, standing_xy: np.ndarray, clear_m: float, ce
     return at(np.zeros(2)) != 0 and at(np.zeros(2)) == at(goal_xy)
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**31), st.integers(4, 16))
 def test_a_vehicle_reaches_its_goal_among_standing_vehicles_wherever_a_way_exists(
@@ -320,6 +321,7 @@ def _dry_run(targets: Targets, separation: SeparationParams | None):
 SETTLE_LIMIT_S = {"ellipse": 19.0, "triangle": 20.0, "random": 22.0, "circles": 45.0}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["ellipse", "circles", "triangle", "random"])
 def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> None:
     fleet = load(REPO / "deploy" / "fleet.toml")
@@ -337,6 +339,7 @@ def test_the_default_mission_keeps_one_metre_and_still_converges(shape: str) -> 
     assert settle_s is not None and settle_s <= SETTLE_LIMIT_S[shape], f"{shape}: {settle_s}"
 
 
+@pytest.mark.slow
 def test_the_law_as_written_comes_too_close_on_circles() -> None:
     """What the separation is for: the paper's law alone passes within 0.1 m of a vehicle."""
     fleet = load(REPO / "deploy" / "fleet.toml")
@@ -397,6 +400,7 @@ def test_the_bridge_brakes_on_a_too_old_reading_and_counts_it(caplog) -> None:
     assert bridge.nearby_stale == 2
 
 
+@pytest.mark.slow
 def test_a_dense_fleet_does_not_run_away(tmp_path) -> None:
     """489 agents in the default square (5 layers, 500 targets: many crowded zones). With
     pushes that grew with the closing speed, they fed on themselves and the fleet left for

@@ -45,6 +45,7 @@ def test_the_key_is_read_from_its_file_and_a_bad_one_is_refused(tmp_path: Path) 
         load(tmp_path / "fleet.toml")
 
 
+@pytest.mark.slow
 def test_a_signed_vehicle_obeys_only_signed_fresh_commands(tmp_path: Path) -> None:
     key = secrets.token_bytes(32)
     fleet_path = _signed_fleet(tmp_path, key)

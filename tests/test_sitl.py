@@ -109,6 +109,7 @@ def test_arming_rules(sitl) -> None:
     c.close()
 
 
+@pytest.mark.slow
 def test_takeoff_rules_then_flight_and_land(sitl) -> None:
     c = client(sitl, 6)
     takeoff = (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10.0)
@@ -153,6 +154,7 @@ def test_takeoff_rules_then_flight_and_land(sitl) -> None:
     c.close()
 
 
+@pytest.mark.slow
 def test_velocity_target_and_guided_timeout_hold(sitl) -> None:
     c = client(sitl, 7)
     assert c.set_param("GUID_TIMEOUT", 1.0).param_value == pytest.approx(1.0)
@@ -182,6 +184,7 @@ def test_velocity_target_and_guided_timeout_hold(sitl) -> None:
     c.close()
 
 
+@pytest.mark.slow
 def test_message_rates_are_settable(sitl) -> None:
     c = client(sitl, 8)
     ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / 20)
@@ -240,6 +243,7 @@ def test_parameter_protocol(sitl) -> None:
     c.close()
 
 
+@pytest.mark.slow
 def test_geofence_keeps_targets_inside_and_acts_on_breach(sitl) -> None:
     c = client(sitl, 2)
     assert c.set_param("FENCE_RADIUS", 30.0).param_value == pytest.approx(30.0)
@@ -316,6 +320,7 @@ def test_garbage_is_dropped_and_counted(sitl) -> None:
     c.close()
 
 
+@pytest.mark.slow
 def test_a_client_past_the_limit_waits_for_a_silent_place(sitl) -> None:
     """With every place taken by clients heard within CLIENT_REPLACE_S, a newcomer gets nothing
     (neither obeyed nor answered); once one of them falls silent, the newcomer takes its place
@@ -354,6 +359,7 @@ def test_sitl_cli_rejects_bad_input(tmp_path: Path) -> None:
     assert out.returncode == 2 and "mission.boundary" in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_the_sitl_flies_without_a_router_and_attaches_the_world_when_one_comes(tmp_path: Path) -> None:
     """ArduPilot's SITL flies standalone: a stock client gets heartbeats at once, with no Zenoh
     router; the world sensor attaches once the router is up."""
@@ -404,6 +410,7 @@ def test_the_sitl_flies_without_a_router_and_attaches_the_world_when_one_comes(t
             router.stop()
 
 
+@pytest.mark.slow
 def test_a_huge_zone_query_is_refused_and_the_vehicles_fly_on(tmp_path: Path) -> None:
     """A 30 MB query to the world sensor: refused before it is copied or parsed (it used to take
     the GIL from the physics for seconds), and the vehicle's telemetry keeps coming."""
@@ -459,6 +466,7 @@ def test_a_huge_zone_query_is_refused_and_the_vehicles_fly_on(tmp_path: Path) ->
         router.stop()
 
 
+@pytest.mark.slow
 def test_a_flood_of_heavy_zone_queries_never_holds_up_the_physics(tmp_path: Path) -> None:
     """Valid queries can be costly (a zone over the whole map of a large world answers every
     target): two clients asking them back to back must not starve the vehicles, whose

@@ -31,6 +31,7 @@ def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
         assert proc.stop() == 0, proc.log()
 
 
+@pytest.mark.slow
 def test_plain_pymavlink_script_flies_a_vehicle(sitl: int) -> None:
     from pymavlink import mavutil
 
@@ -105,6 +106,7 @@ def test_plain_pymavlink_script_flies_a_vehicle(sitl: int) -> None:
         m.close()
 
 
+@pytest.mark.slow
 def test_mavsdk_flies_a_vehicle(sitl: int) -> None:
     import mavsdk  # a test extra: the stock client must be there, not skipped
     from mavsdk.plugins.action.action import Action
