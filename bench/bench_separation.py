@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from covernet import metrics
+from covernet.fleetseparation import separate_fleet
 from covernet.law import FleetLaw
 from covernet.regeneration import Regenerator
-from covernet.separation import clearance_of, separate_fleet
+from covernet.separation import clearance_of
 from covernet.zones import TargetIndex, planar
 from fleet.fleetfile import Fleet, builtin_for, load
 from gcs.offline import make_plan

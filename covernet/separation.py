@@ -20,6 +20,7 @@ History and figures: ``bench/NOTES.md``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -367,6 +368,14 @@ def _turned_right(direction: np.ndarray) -> np.ndarray:
     return np.array([c * direction[0] + s * direction[1], -s * direction[0] + c * direction[1]])
 
 
+@functools.lru_cache(maxsize=256)
+def _pairs_of(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(count, 1)``, made once per count (the faces of a cell: a few dozen)."""
+    i, j = np.triu_indices(count, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
 def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """``offset`` ``(2,)`` projected onto the cell ``{o : -o . away_j <= limit_j}``, exactly.
 
@@ -383,7 +392,7 @@ def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndar
     if len(limit) == 0 or (normal @ offset <= limit + 1e-9).all():
         return offset
     feet = offset - (normal @ offset - limit)[:, None] * normal
-    i, j = np.triu_indices(len(limit), 1)
+    i, j = _pairs_of(len(limit))
     det = normal[i, 0] * normal[j, 1] - normal[i, 1] * normal[j, 0]
     crossing = np.abs(det) > 1e-12
     i, j, det = i[crossing], j[crossing], det[crossing]
@@ -405,34 +414,6 @@ def _project(offset: np.ndarray, away: np.ndarray, limit: np.ndarray) -> np.ndar
             break
         offset = offset - excess[k] * normal[k]
     return offset
-
-
-def separate_fleet(
-    setpoints_m: np.ndarray, pos_m: np.ndarray, vel_m_s: np.ndarray, params: SeparationParams
-) -> np.ndarray:
-    """Every agent's corrected setpoint, each from the vehicles its sensor reports (those within
-    :func:`report_radius_m` at the two speeds): what :func:`separate_one` does on each vehicle,
-    for the dry run.
-
-    Args:
-        setpoints_m, pos_m, vel_m_s: ``(N, 3)``.
-
-    Returns:
-        ``(N, 3)`` setpoints.
-    """
-    out = np.array([limit_speed(sp, p, params) for sp, p in zip(setpoints_m, pos_m, strict=True)]).reshape(
-        np.shape(setpoints_m)
-    )
-    a, b = reported_pairs(pos_m, vel_m_s, params)
-    if len(a) == 0:
-        return out
-    near: dict[int, list[int]] = {}
-    for i, j in zip(a.tolist(), b.tolist(), strict=True):
-        near.setdefault(i, []).append(j)
-        near.setdefault(j, []).append(i)
-    for i, js in near.items():
-        out[i] = separate_one(setpoints_m[i], pos_m[i], vel_m_s[i], pos_m[js], params, False, vel_m_s[js])
-    return out
 
 
 def reported_pairs(

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covernet.fleetseparation import separate_fleet
 from covernet.gains import Gains, discretize
 from covernet.law import FleetLaw
 from covernet.network import Network
 from covernet.regeneration import Regenerator
-from covernet.separation import SeparationParams, clearance_of, separate_fleet
+from covernet.separation import SeparationParams, clearance_of
 from covernet.shaping import VEHICLE, ShapeLimits, shape
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar

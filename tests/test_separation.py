@@ -10,6 +10,7 @@ from scipy import ndimage
 from support import REPO
 
 from covernet import metrics
+from covernet.fleetseparation import separate_fleet
 from covernet.separation import (
     DETOUR_SLACK_M,
     NEAR_M,
@@ -19,7 +20,6 @@ from covernet.separation import (
     range_speed_m_s,
     report_radius_m,
     reported_pairs,
-    separate_fleet,
     separate_one,
     stop_room_m,
 )
@@ -266,16 +266,33 @@ def test_every_setpoint_stays_inside_its_cell_in_random_crowds() -> None:
     assert checked > 1000
 
 
-def test_the_fleet_version_is_each_agent_s_own() -> None:
-    rng = np.random.default_rng(3)
-    pos = np.column_stack([rng.uniform(-6, 6, (12, 2)), np.full(12, 10.0)])
-    vel = rng.normal(0, 1, (12, 3))
-    sp = pos + rng.normal(0, 5, (12, 3))
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    count=st.integers(2, 40),
+    spread_m=st.sampled_from([3.0, 8.0, 20.0]),
+    moving=st.floats(0.0, 1.0),
+    reach_m=st.sampled_from([0.0, 0.05, 1.0, 6.0]),
+)
+def test_the_fleet_version_is_each_agent_s_own(seed, count, spread_m, moving, reach_m) -> None:
+    """Bit for bit what separate_one gives each agent from the vehicles its sensor reports, on
+    crowds settled (standing, setpoints where they are) and in transit."""
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack(
+        [rng.uniform(-spread_m, spread_m, (count, 2)), rng.choice([10.0, 10.5, 14.0], count)]
+    )
+    vel = rng.normal(0, 2, (count, 3)) * (rng.uniform(size=(count, 1)) < moving)
+    sp = pos + rng.normal(0, 1, (count, 3)) * reach_m
     out = separate_fleet(sp, pos, vel, P)
     a, b = reported_pairs(pos, vel, P)
-    for i in range(12):
-        near = np.union1d(b[a == i], a[b == i])
-        assert np.allclose(out[i], separate_one(sp[i], pos[i], vel[i], pos[near], P, False, vel[near]))
+    near: dict[int, list[int]] = {}
+    for i, j in zip(a.tolist(), b.tolist(), strict=True):
+        near.setdefault(i, []).append(j)
+        near.setdefault(j, []).append(i)
+    for i in range(count):
+        js = near.get(i, [])
+        one = separate_one(sp[i], pos[i], vel[i], pos[js].reshape(-1, 3), P, False, vel[js].reshape(-1, 3))
+        assert np.array_equal(out[i], one), (i, out[i], one)
 
 
 def test_the_sensor_reports_who_can_matter_at_the_two_speeds() -> None:
