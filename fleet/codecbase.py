@@ -72,3 +72,9 @@ def check_id(agent_id: int, expected_id: int | None) -> None:
     """
     if expected_id is not None and agent_id != expected_id:
         raise CodecError(f"id: {agent_id} published on agent {expected_id}'s key")
+
+
+def to_builtins(obj: Any) -> Any:
+    """``obj`` (Structs, numpy scalars inside) as the dicts, lists and numbers :data:`ENCODER`
+    would write, keys absent where a field is ``UNSET``."""
+    return msgspec.to_builtins(obj, enc_hook=_numpy_scalar)

@@ -23,6 +23,9 @@ PHASES = tuple(MissionPhase)
 SETPOINT_RATE_HZ_RANGE = (1.0, 100.0)
 TIME_SCALE_RANGE = (0.01, 100.0)
 STALE_AFTER_S_RANGE = (0.01, 3600.0)
+#: The range of every separation parameter (lengths, speeds, times), in the fleet file and on
+#: the wire.
+SEPARATION_RANGE = (-1000.0, 1000.0)
 #: The zone centroid's forms (the fleet file's ``mission.centroid``).
 CENTROID_FORMS = ("weighted", "count")
 #: What bridges in coverage do when the ground station vanishes (the fleet file's
@@ -171,7 +174,7 @@ class _AgentWire(msgspec.Struct, frozen=True, omit_defaults=True):
 #: does not know yet takes its default (a mission from an older gcs).
 _SeparationWire = msgspec.defstruct(
     "_SeparationWire",
-    [(f.name, _bounded((-1000.0, 1000.0)), f.default) for f in fields(SeparationParams)],
+    [(f.name, _bounded(SEPARATION_RANGE), f.default) for f in fields(SeparationParams)],
     frozen=True,
 )
 

@@ -1,6 +1,7 @@
 """The JSON schemas of every typed message, generated from its one definition (the fleet's
-Zenoh payloads in :mod:`fleet.codecs`, the log's own in :mod:`fleet.logmessages`): each flight
-log channel carries its message's schema."""
+Zenoh payloads in :mod:`fleet.codecs`, the log's own in :mod:`fleet.logmessages`, the fleet
+file's tables in :mod:`fleet.fleetschema`): each flight log channel carries its message's
+schema, and an editor can check a fleet file (parsed TOML) against ``covernet.FleetFile``."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 
 import msgspec
 
-from fleet import codecs, logmessages
+from fleet import codecs, fleetschema, logmessages
 
 #: The messages whose JSON schema is generated from their definition, by schema name.
 GENERATED_SCHEMAS: dict[str, Any] = {
@@ -19,6 +20,7 @@ GENERATED_SCHEMAS: dict[str, Any] = {
     "covernet.Plan": logmessages.PlanMessage,
     "covernet.Targets": logmessages.TargetsMessage,
     "covernet.Event": logmessages.Event,
+    "covernet.FleetFile": fleetschema.FleetFileDoc,
 }
 
 

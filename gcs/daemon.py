@@ -286,17 +286,14 @@ class GroundStation:
 
     def _report_plan(self) -> None:
         """Say what the plan is, and plainly where the separation cannot be kept at it."""
-        doc = {
-            "plan": report.plan_section(self.plan, self.targets, 0.0),
-            "agents": report.agents_section(self.plan),
-        }
-        sep = doc["plan"]["separation"]
+        plan = report.plan_section(self.plan, self.targets, 0.0)
+        sep = plan.separation
         self.event(
             "plan",
-            f"closest pair {sep['min_pair_m']:.2f} m, {len(sep['pushed'])} follower(s) placed clear, "
-            f"{len(sep['blocked'])} zone(s) too small for the separation",
+            f"closest pair {sep.min_pair_m:.2f} m, {len(sep.pushed)} follower(s) placed clear, "
+            f"{len(sep.blocked)} zone(s) too small for the separation",
         )
-        for note in report.plan_notes(doc):
+        for note in report.plan_notes(plan, report.agents_section(self.plan)):
             if note.startswith("WARNING"):
                 log.warning("%s", note)
                 self.event("plan", note)

@@ -1,5 +1,6 @@
 """The documents a flight log carries about its flight, built from the fleet and the plan: the
-``covernet.fleet`` metadata record (name, network, mission parameters, home) and the
+``covernet.fleet`` metadata record (name, network, mission parameters
+(:class:`fleet.flightdocuments.LogMission`), home) and the
 ``covernet.Plan`` and ``covernet.Targets`` ground-truth messages (:mod:`fleet.logmessages`).
 
 :class:`gcs.recorder.FlightRecorder` writes them; :mod:`gcs.logmodel` reads them back.
@@ -11,10 +12,14 @@ import json
 import time
 from typing import Any
 
+import msgspec
+
 from covernet.network import ROLE_FOLLOWER
 from covernet.planning import Plan
 from covernet.targets import Targets
+from fleet.codecbase import ENCODER
 from fleet.fleetfile import Fleet
+from fleet.flightdocuments import LogMission
 from fleet.logmessages import PlanAgent, PlanMessage, TargetRow, TargetsMessage
 from gcs import report
 
@@ -26,11 +31,13 @@ def fleet_metadata(fleet: Fleet, source: str) -> dict[str, str]:
     """The ``covernet.fleet`` metadata record of a log of ``fleet`` written by ``source``
     (``"live"`` or ``"simulate"``): string pairs, the tables as compact JSON, the creation time
     in Unix seconds."""
-    mission = report.mission_section(fleet)
     m = fleet.mission
-    mission["faces"] = None if m.faces is None else m.faces.tolist()
-    mission["regeneration_sigma_m"] = m.regeneration_sigma_m
-    mission["regeneration_resolution"] = m.regeneration_resolution
+    mission = LogMission(
+        **msgspec.structs.asdict(report.mission_section(fleet)),
+        faces=None if m.faces is None else m.faces.tolist(),
+        regeneration_sigma_m=m.regeneration_sigma_m,
+        regeneration_resolution=m.regeneration_resolution,
+    )
     home = fleet.world.home
     return {
         "format": LOG_FORMAT,
@@ -39,7 +46,7 @@ def fleet_metadata(fleet: Fleet, source: str) -> dict[str, str]:
         "fleet_file": fleet.path.name,
         "fleet_path": str(fleet.path),
         "created_unix_s": f"{time.time():.3f}",
-        "mission": json.dumps(mission, separators=(",", ":")),
+        "mission": ENCODER.encode(mission).decode(),
         "network": json.dumps(network_table(fleet), separators=(",", ":")),
         "home": json.dumps(
             {

@@ -9,7 +9,6 @@ figures :mod:`gcs.plots` (the dry run's own), the CSV :mod:`gcs.logexport`.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -116,8 +115,13 @@ def cmd_summary(args: argparse.Namespace) -> int:
     if args.out is not None:
         report.write_json(doc, args.out)
     if args.json:
-        json.dump(doc, sys.stdout, indent=1, allow_nan=False)
-        sys.stdout.write("\n")
+        data = report.encode_json(doc)  # UTF-8
+        if hasattr(sys.stdout, "buffer"):
+            sys.stdout.flush()
+            sys.stdout.buffer.write(data)
+            sys.stdout.buffer.flush()
+        else:
+            sys.stdout.write(data.decode())
     elif not args.quiet or args.out is None:
         print(summary_text(doc))
     return EXIT_OK

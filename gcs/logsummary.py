@@ -1,7 +1,7 @@
 """``gcs log summary``: judge a recorded flight as ``gcs simulate`` judges a dry run, with the
 same code (:func:`gcs.report.flight_section`, :func:`gcs.report.flight_agents`), against the
 plan recorded in the log (``/ground_truth/plan``); plus each vehicle's setpoint rate and link
-health, and the events."""
+health, and the events. The document is :class:`fleet.flightdocuments.SummaryDocument`."""
 
 from __future__ import annotations
 
@@ -10,18 +10,32 @@ from array import array
 from collections import Counter
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from covernet import metrics
 from covernet.planning import Plan
+from fleet.codecbase import to_builtins
+from fleet.flightdocuments import LOGSUMMARY_FORMAT as SUMMARY_FORMAT
+from fleet.flightdocuments import (
+    Corruption,
+    GridInfo,
+    GroundTruth,
+    LinkHealth,
+    LogAgent,
+    LogEvent,
+    LogFlight,
+    LogFlightWeights,
+    LogStats,
+    MissionChange,
+    SummaryDocument,
+)
 from fleet.states import BridgeStatus
 from gcs import report
 from gcs.logmodel import SETPOINT_MSG, CoverageSeries, FlightLog, Grid, grid_of
 
-SUMMARY_FORMAT = "covernet.logsummary/1"
 
-
-def summary_document(log: FlightLog) -> dict[str, Any]:
+def summary_document(log: FlightLog) -> SummaryDocument:
     """The ``gcs log summary --json`` document; ``flight`` has the keys of ``gcs simulate``'s."""
     scan = log.scan
     t0, t0_from = log.coverage_start()
@@ -29,92 +43,105 @@ def summary_document(log: FlightLog) -> dict[str, Any]:
     end = scan.last_log_time_ns or start
     plan = log.plan()
     grid = grid_of(log, t0)
-    doc: dict[str, Any] = {
-        "format": SUMMARY_FORMAT,
-        "file": str(log.path),
-        "complete": scan.complete,
-        "warning": log.warning,
-        "corruptions": [
-            {"at_byte": c.at_byte, "resumed_at_byte": c.resumed_at, "reason": c.reason}
-            for c in log.scan.corruptions
-        ],
-        "fleet": log.meta.get("fleet"),
-        "fleet_file": log.meta.get("fleet_file"),
-        "source": log.meta.get("source"),
-        "mission": log.mission_info,
-        "log": {
-            "bytes": scan.size_bytes,
-            "messages": scan.messages,
-            "channels": len(scan.channels),
-            "undecodable_messages": log.undecodable,
-            "start_s": _r(start / 1e9, 6),
-            "end_s": _r(end / 1e9, 6),
-            "duration_s": _r((end - start) / 1e9, 6),
-            "topics": _topic_families(log.topics),
-        },
-        "coverage_start_s": _r(t0 / 1e9, 6),
-        "coverage_start_from": t0_from,
-        "missions": [
-            {"t_s": _r(t / 1e9, 6), "version": m.version, "phase": m.phase} for t, m in log.missions
-        ],
-        "ground_truth": {"plan": plan is not None, "targets": log.targets is not None},
-    }
     agents = _agent_entries(log, plan)
-    if grid is not None:
-        doc["grid"] = {
-            "rate_hz": _r(grid.rate_hz, 6),
-            "samples": len(grid.t_ns),
-            "exact": grid.exact,
-            "agents_without_state": list(grid.missing),
-        }
+    flight = LogFlight()
     if grid is not None and plan is not None and log.targets is not None:
-        flight = report.flight_section(plan, grid.flight, log.targets, grid.rate_hz)
-        report.flight_agents(plan, grid.flight, agents)
-        for entry in agents:
-            if entry["id"] in grid.missing:
-                for key in ("final_position", "final_error_m", "converged_0p1_s"):
-                    entry[key] = None
+        flown = report.flight_section(plan, grid.flight, log.targets, grid.rate_hz)
+        agents = report.flight_agents(plan, grid.flight, agents)
         err = np.linalg.norm(grid.flight.positions[-1] - plan.desired_positions, axis=1)
-        flight["final_max_error_agent"] = int(np.argmax(err)) + 1
+        flight = LogFlight(
+            **{
+                **msgspec.structs.asdict(flown),
+                "weights": LogFlightWeights(**msgspec.structs.asdict(flown.weights)),
+            },
+            final_max_error_agent=int(np.argmax(err)) + 1,
+        )
         werr = metrics.weight_error(grid.flight.weights[-1:], plan.desired_weights)[0]
         if len(werr) and np.isfinite(werr).any():
-            flight["weights"]["final_max_error_agent"] = int(np.nanargmax(werr)) + plan.network.first_follower
+            flight.weights.final_max_error_agent = int(np.nanargmax(werr)) + plan.network.first_follower
     elif grid is not None:
         flight = _flight_without_plan(grid)
-    else:
-        flight = {}
-    doc["flight"] = flight
+    entries = []
     for entry in agents:
-        entry["link"] = _link_entry(log, entry["id"], t0)
-    doc["agents"] = agents
-    doc["events"] = [{"t_s": _r(t / 1e9, 6), "kind": k, "text": x} for t, k, x in log.events]
+        fields = entry if isinstance(entry, dict) else msgspec.structs.asdict(entry)
+        e = LogAgent(**fields, link=_link_entry(log, fields["id"], t0))
+        if grid is not None and e.id in grid.missing and e.final_position is not msgspec.UNSET:
+            e.final_position = e.final_error_m = e.converged_0p1_s = None
+        entries.append(e)
+    doc = SummaryDocument(
+        format=SUMMARY_FORMAT,
+        file=str(log.path),
+        complete=scan.complete,
+        warning=log.warning,
+        corruptions=[
+            Corruption(at_byte=c.at_byte, resumed_at_byte=c.resumed_at, reason=c.reason)
+            for c in log.scan.corruptions
+        ],
+        fleet=log.meta.get("fleet"),
+        fleet_file=log.meta.get("fleet_file"),
+        source=log.meta.get("source"),
+        mission=log.mission_info,
+        log=LogStats(
+            bytes=scan.size_bytes,
+            messages=scan.messages,
+            channels=len(scan.channels),
+            undecodable_messages=log.undecodable,
+            start_s=_r(start / 1e9, 6),
+            end_s=_r(end / 1e9, 6),
+            duration_s=_r((end - start) / 1e9, 6),
+            topics=_topic_families(log.topics),
+        ),
+        coverage_start_s=_r(t0 / 1e9, 6),
+        coverage_start_from=t0_from,
+        missions=[
+            MissionChange(t_s=_r(t / 1e9, 6), version=m.version, phase=m.phase) for t, m in log.missions
+        ],
+        ground_truth=GroundTruth(plan=plan is not None, targets=log.targets is not None),
+        flight=flight,
+        agents=entries,
+        events=[LogEvent(t_s=_r(t / 1e9, 6), kind=k, text=x) for t, k, x in log.events],
+    )
+    if grid is not None:
+        doc.grid = GridInfo(
+            rate_hz=_r(grid.rate_hz, 6),
+            samples=len(grid.t_ns),
+            exact=grid.exact,
+            agents_without_state=list(grid.missing),
+        )
     return _finite(doc)
 
 
 def _finite(doc: Any) -> Any:
-    """NaN and inf (unknown values, e.g. the weights of a follower that never reported) to null."""
+    """NaN and inf (unknown values, e.g. the weights of a follower that never reported) to null,
+    in place in a Struct."""
+    if isinstance(doc, msgspec.Struct):
+        for name in doc.__struct_fields__:
+            setattr(doc, name, _finite(getattr(doc, name)))
+        return doc
     if isinstance(doc, dict):
         return {k: _finite(v) for k, v in doc.items()}
-    if isinstance(doc, list):
+    if isinstance(doc, list | tuple):
         return [_finite(v) for v in doc]
     if isinstance(doc, float) and not math.isfinite(doc):
         return None
     return doc
 
 
-def _flight_without_plan(grid: Grid) -> dict[str, Any]:
+def _flight_without_plan(grid: Grid) -> LogFlight:
     f = grid.flight
-    return {
-        "duration_s": _r(float(f.t_s[-1]), 6),
-        "rate_hz": _r(grid.rate_hz, 6),
-        "converged_0p5_s": None,
-        "converged_0p1_s": None,
-        "final_max_error_m": None,
+    return LogFlight(
+        duration_s=_r(float(f.t_s[-1]), 6),
+        rate_hz=_r(grid.rate_hz, 6),
+        converged_0p5_s=None,
+        converged_0p1_s=None,
+        final_max_error_m=None,
         **report.separation_fields(f.t_s, f.positions),
-    }
+    )
 
 
-def _agent_entries(log: FlightLog, plan: Plan | None) -> list[dict[str, Any]]:
+def _agent_entries(log: FlightLog, plan: Plan | None) -> list[Any]:
+    """The plan's entries (:func:`gcs.report.agents_section`), or without a plan the recorded
+    network's fields: id, role, layer, in-neighbours."""
     if plan is not None:
         return report.agents_section(plan)
     out = []
@@ -130,7 +157,7 @@ def _agent_entries(log: FlightLog, plan: Plan | None) -> list[dict[str, Any]]:
     return out
 
 
-def _link_entry(log: FlightLog, agent: int, t0_ns: int) -> dict[str, Any]:
+def _link_entry(log: FlightLog, agent: int, t0_ns: int) -> LinkHealth:
     """Setpoint rate and link health of one vehicle, from coverage start to the log's end."""
     link = log.links.get(agent)
     st = log.states.get(agent)
@@ -181,7 +208,7 @@ def _link_entry(log: FlightLog, agent: int, t0_ns: int) -> dict[str, Any]:
                 "mavlink_last_rx_s": None if link.last_ns is None else _r(link.last_ns / 1e9, 6),
             }
         )
-    return out
+    return LinkHealth(**out)
 
 
 def _sent_rate(cov: CoverageSeries, t0_ns: int) -> float | None:
@@ -219,8 +246,9 @@ def _r(value: float | None, digits: int = 9) -> float | None:
     return round(float(value), digits)
 
 
-def summary_text(doc: dict[str, Any]) -> str:
-    """The summary for a terminal."""
+def summary_text(summary: SummaryDocument | dict[str, Any]) -> str:
+    """The summary for a terminal (of a :func:`summary_document`, or of its JSON read back)."""
+    doc = to_builtins(summary) if isinstance(summary, msgspec.Struct) else summary
     lines = []
     lg = doc["log"]
     m = doc["mission"]

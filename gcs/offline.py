@@ -14,6 +14,7 @@ from covernet.planning import Plan
 from covernet.shaping import VEHICLE
 from covernet.simulate import Flight
 from covernet.targets import Targets
+from fleet.documents import Unsettled
 from fleet.fleetfile import Fleet, load
 from fleet.ids import parse_ids
 from gcs import plots, recorder, report
@@ -55,20 +56,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
     doc = report.plan_document(fleet, result, targets, elapsed, plan_for(fleet, targets, keep_clear=False))
     report.write_json(doc, args.json)
     if not args.quiet:
-        p = doc["plan"]
-        sep = p["separation"]
+        p = doc.plan
+        sep = p.separation
         print(
-            f"planned {fleet.network.n_agents} agents on {len(targets)} targets in {p['time_ms']:.1f} ms; "
-            f"smallest desired weight {p['min_desired_weight']:.4f}; closest pair {sep['min_pair_m']:.2f} m "
-            f"(agents {sep['min_pair'][0]} and {sep['min_pair'][1]}); "
-            f"{len(p['regenerated_zones'])} regenerated zone(s) -> {args.json}",
+            f"planned {fleet.network.n_agents} agents on {len(targets)} targets in {p.time_ms:.1f} ms; "
+            f"smallest desired weight {p.min_desired_weight:.4f}; closest pair {sep.min_pair_m:.2f} m "
+            f"(agents {sep.min_pair[0]} and {sep.min_pair[1]}); "
+            f"{len(p.regenerated_zones)} regenerated zone(s) -> {args.json}",
             file=sys.stderr,
         )
-        for note in report.plan_notes(doc):
+        for note in report.plan_notes(doc.plan, doc.agents, doc.mission):
             print(note, file=sys.stderr)
-        if doc["targets"]["outside_polytope"]:
+        if doc.targets.outside_polytope:
             print(
-                f"warning: {doc['targets']['outside_polytope']} target(s) lie outside the leading polytope and are never covered",
+                f"warning: {doc.targets.outside_polytope} target(s) lie outside the leading polytope and are never covered",
                 file=sys.stderr,
             )
     return 0
@@ -100,11 +101,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         flight,
         m.setpoint_rate_hz,
         plan_for(fleet, targets, keep_clear=False),
+        vehicle_model=args.vehicle_model,
     )
-    doc["vehicle_model"] = args.vehicle_model
     report.write_json(doc, args.json)
-    f = doc["flight"]
-    progress.done(f"{f['duration_s']:.1f} s of flight, {f['real_time_factor']:.0f}x real time")
+    f = doc.flight
+    progress.done(f"{f.duration_s:.1f} s of flight, {f.real_time_factor:.0f}x real time")
     if args.record is not None:
         stats = recorder.record_dry_run(args.record, fleet, result, targets, flight)
         if not args.quiet:
@@ -125,28 +126,27 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"figures: {', '.join(str(p) for p in written)}", file=sys.stderr)
     if not args.quiet:
-        for note in report.plan_notes(doc):
+        for note in report.plan_notes(doc.plan, doc.agents, doc.mission):
             print(note, file=sys.stderr)
-        c5, c1 = f["converged_0p5_s"], f["converged_0p1_s"]
+        c5, c1 = f.converged_0p5_s, f.converged_0p1_s
         print(
-            f"converged to 0.5 m at {_fmt_s(c5)}, to 0.1 m at {_fmt_s(c1)}; final max error {f['final_max_error_m']:.3g} m; "
-            f"min separation {f['min_separation_m']:.2f} m (agents {f['min_separation']['agents'][0]} and "
-            f"{f['min_separation']['agents'][1]} at {f['min_separation']['t_s']:.2f} s); "
-            f"locational cost {f['locational_cost']:.3f} (Lloyd {f['lloyd_locational_cost']:.3f}) -> {args.json}",
+            f"converged to 0.5 m at {_fmt_s(c5)}, to 0.1 m at {_fmt_s(c1)}; final max error {f.final_max_error_m:.3g} m; "
+            f"min separation {f.min_separation_m:.2f} m (agents {f.min_separation.agents[0]} and "
+            f"{f.min_separation.agents[1]} at {f.min_separation.t_s:.2f} s); "
+            f"locational cost {f.locational_cost:.3f} (Lloyd {f.lloyd_locational_cost:.3f}) -> {args.json}",
             file=sys.stderr,
         )
-        if f["unsettled"]:
-            print(unsettled_note(f["unsettled"], f["duration_s"]), file=sys.stderr)
+        if f.unsettled:
+            print(unsettled_note(f.unsettled, f.duration_s), file=sys.stderr)
     return 0
 
 
-def unsettled_note(unsettled: list[dict], duration_s: float, shown: int = 6) -> str:
+def unsettled_note(unsettled: list[Unsettled], duration_s: float, shown: int = 6) -> str:
     """One line on the agents a flight left off their plan: how many, how many are stalled (no
     longer closing on it), the worst ones."""
-    stalled = sum(u["stalled"] for u in unsettled)
+    stalled = sum(u.stalled for u in unsettled)
     worst = ", ".join(
-        f"agent {u['agent']} {u['to_plan_m']:.2f} m{' (stalled)' if u['stalled'] else ''}"
-        for u in unsettled[:shown]
+        f"agent {u.agent} {u.to_plan_m:.2f} m{' (stalled)' if u.stalled else ''}" for u in unsettled[:shown]
     )
     more = f", and {len(unsettled) - shown} more" if len(unsettled) > shown else ""
     why = (

@@ -16,6 +16,7 @@ from pathlib import Path
 from covernet.targets import write_csv
 from fleet.codecs import TIME_SCALE_RANGE
 from fleet.fleetfile import Fleet, load
+from fleet.flightdocuments import RecorderStats
 from fleet.zsession import ZenohUnavailableError, open_client
 from gcs import credentials, report
 from gcs.console import (
@@ -175,7 +176,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         doc = up_document(gs, resources, wall_s, done_reason, stats_files(work, n))
         if rec is not None:
             rec.flush()
-            doc["recorder"] = {"path": str(rec.path), **rec.stats()}
+            doc.recorder = RecorderStats(path=str(rec.path), **rec.stats())
         print_summary(doc)
         if args.json:
             report.write_json(doc, args.json)

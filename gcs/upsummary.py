@@ -1,16 +1,37 @@
 """The summary of a ``gcs up`` flight: what the sitl and bridges reported on exit, the
-``covernet.up/1`` document (``gcs up --json``) and its text on stderr.
+``covernet.up/1`` document (``gcs up --json``, :class:`fleet.flightdocuments.UpDocument`) and
+its text on stderr.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+import msgspec
 import numpy as np
+from msgspec import UNSET
 
+from covernet.planning import Plan
+from covernet.targets import Targets
+from fleet.codecbase import to_builtins
+from fleet.documents import Approach
+from fleet.fleetfile import Fleet
+from fleet.flightdocuments import (
+    UP_FORMAT,
+    BrakingReport,
+    BridgeTotals,
+    GcsEvent,
+    ProcessReports,
+    ProcessUsage,
+    Resources,
+    UpAgent,
+    UpDocument,
+    UpFlight,
+)
 from gcs import report
 from gcs.braking import braking_warnings
 from gcs.console import num
@@ -19,18 +40,18 @@ if TYPE_CHECKING:
     from gcs.daemon import GroundStation
 
 
-def stats_files(work: Path, n: int) -> dict:
+def stats_files(work: Path, n: int) -> ProcessReports:
     """What the sitl and the bridges reported on exit (their ``--stats-json`` files in ``work``).
 
     Returns:
         ``sitl``: the sitl's own file; ``bridges``: the bridges' figures summed up (setpoint
-        rates in Hz, misses in %, latency and reaction in ms, counts). Either is absent when
-        nothing reported it.
+        rates in Hz, misses in %, latency and reaction in ms, counts). Either is absent
+        (``UNSET``) when nothing reported it.
     """
-    out: dict = {}
+    out = ProcessReports()
     sitl = work / "sitl.json"
     if sitl.is_file():
-        out["sitl"] = json.loads(sitl.read_text())
+        out.sitl = json.loads(sitl.read_text())
     bridges = []
     for path in sorted(work.glob("bridge*.json")):
         bridges.extend(json.loads(path.read_text())["bridges"])
@@ -43,27 +64,29 @@ def stats_files(work: Path, n: int) -> dict:
         )
         rates = [b["setpoints"] / b["active_wall_s"] for b in bridges if b["active_wall_s"] > 0]
         sent, due = sum(b["setpoints"] for b in bridges), sum(b["due"] for b in bridges)
-        out["bridges"] = {
-            "reported": len(bridges),
-            "setpoint_rate_hz_min": round(min(rates), 3) if rates else None,
-            "setpoint_rate_hz_median": round(float(np.median(rates)), 3) if rates else None,
-            "setpoints": sent,
-            "due": due,
-            "missed_pct": round(100.0 * max(0, due - sent) / due, 3) if due else None,
-            "latency_ms_p50": round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
-            "latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
-            "reaction_ms_p50": round(float(np.percentile(react, 50)), 3) if len(react) else None,
-            "reaction_ms_p99": round(float(np.percentile(react, 99)), 3) if len(react) else None,
-            "decisions": sum(b["decisions"] for b in bridges),
-            "sensor_queries": sum(b["queries"] for b in bridges),
-            "stale_holds": sum(b["stale_events"] for b in bridges),
-            "separation_acts": sum(b.get("separation_acts", 0) for b in bridges),
-            "nearby_stale": sum(b.get("nearby_stale", 0) for b in bridges),
-        }
+        out.bridges = BridgeTotals(
+            reported=len(bridges),
+            setpoint_rate_hz_min=round(min(rates), 3) if rates else None,
+            setpoint_rate_hz_median=round(float(np.median(rates)), 3) if rates else None,
+            setpoints=sent,
+            due=due,
+            missed_pct=round(100.0 * max(0, due - sent) / due, 3) if due else None,
+            latency_ms_p50=round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
+            latency_ms_p99=round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
+            reaction_ms_p50=round(float(np.percentile(react, 50)), 3) if len(react) else None,
+            reaction_ms_p99=round(float(np.percentile(react, 99)), 3) if len(react) else None,
+            decisions=sum(b["decisions"] for b in bridges),
+            sensor_queries=sum(b["queries"] for b in bridges),
+            stale_holds=sum(b["stale_events"] for b in bridges),
+            separation_acts=sum(b.get("separation_acts", 0) for b in bridges),
+            nearby_stale=sum(b.get("nearby_stale", 0) for b in bridges),
+        )
     return out
 
 
-def up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str, stats: dict) -> dict:
+def up_document(
+    gs: GroundStation, resources: dict, wall_s: float, reason: str, stats: ProcessReports
+) -> UpDocument:
     """The ``covernet.up/1`` summary of a flight (the shape of ``gcs simulate``'s file).
 
     Args:
@@ -74,56 +97,98 @@ def up_document(gs: GroundStation, resources: dict, wall_s: float, reason: str, 
         reason: why the flight ended.
         stats: :func:`stats_files` of the flight.
     """
-    plan = gs.plan
-    agents = report.agents_section(plan)
-    pos = gs.vehicles.positions()
-    for entry in agents:
-        p = pos[entry["id"] - 1]
-        entry["final_position"] = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
+    return flight_summary(
+        gs.fleet,
+        gs.plan,
+        gs.targets,
+        gs.vehicles.positions(),
+        gs.flight_metrics(),
+        gs.events,
+        gs.coverage_start_sim_s,
+        resources,
+        wall_s,
+        reason,
+        stats,
+    )
+
+
+def flight_summary(
+    fleet: Fleet,
+    plan: Plan,
+    targets: Targets,
+    positions: np.ndarray,
+    flight: dict[str, Any],
+    events: Sequence[dict[str, Any]],
+    coverage_start_sim_s: float | None,
+    resources: dict,
+    wall_s: float,
+    reason: str,
+    stats: ProcessReports,
+) -> UpDocument:
+    """:func:`up_document` from what the ground station knows at the end of a flight.
+
+    Args:
+        positions: the vehicles' last positions, shape (n, 3), map frame (NaN: never seen).
+        flight: :meth:`gcs.convergence.Convergence.metrics` of the flight ({} before coverage).
+        events: the ground station's events (``t_s``, ``wall``, ``kind``, ``text``).
+        coverage_start_sim_s: when coverage started, simulated s (None: it never did).
+        The others as :func:`up_document`'s.
+    """
+    agents = []
+    for entry in report.agents_section(plan):
+        p = positions[entry.id - 1]
+        final = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
+        agents.append(UpAgent(**msgspec.structs.asdict(entry), final_position=final))
     coverage_cores = resources.pop("_coverage_cores", None)
-    truth = stats.get("sitl", {})
-    flight = gs.flight_metrics()
+    truth = stats.sitl if stats.sitl is not UNSET else {}
+    flight = dict(flight)
     if flight and truth.get("min_separation_m") is not None:
         # the simulation knows the truth: report it, and what the gcs saw next to it
-        start = gs.coverage_start_sim_s or 0.0
+        start = coverage_start_sim_s or 0.0
         flight["min_separation_observed_m"] = flight["min_separation_m"]
         flight["min_separation_observed"] = flight["min_separation"]
         flight["min_separation_m"] = flight["min_horizontal_separation_m"] = truth["min_separation_m"]
-        flight["min_separation"] = {
-            "t_s": round(truth["min_separation_t_s"] - start, 3),
-            "agents": truth["min_separation_agents"],
-            "source": "sitl: horizontal, airborne vehicles at one altitude, every physics step, whole flight",
-        }
+        flight["min_separation"] = Approach(
+            t_s=round(truth["min_separation_t_s"] - start, 3),
+            agents=truth["min_separation_agents"],
+            source="sitl: horizontal, airborne vehicles at one altitude, every physics step, whole flight",
+        )
+    if flight.get("braking") is not None:
+        flight["braking"] = BrakingReport(**flight["braking"])
     total_cpu = round(sum(r["cpu_s"] for r in resources.values()), 2)
-    return {
-        "format": "covernet.up/1",
-        "fleet": gs.fleet.name,
-        "fleet_file": str(gs.fleet.path),
-        "outcome": reason,
-        "mission": report.mission_section(gs.fleet),
-        "plan": report.plan_section(plan, gs.targets, 0.0),
-        "agents": agents,
-        "flight": flight,
-        "events": gs.events,
-        "processes": stats,
-        "resources": {
-            "by_kind": resources,
-            "total_cpu_s": total_cpu,
-            "wall_s": round(wall_s, 2),
-            "mean_cores": round(total_cpu / wall_s, 3) if wall_s > 0 else None,
-            "coverage_cores": coverage_cores,
-        },
-    }
+    return UpDocument(
+        format=UP_FORMAT,
+        fleet=fleet.name,
+        fleet_file=str(fleet.path),
+        outcome=reason,
+        mission=report.mission_section(fleet),
+        plan=report.plan_section(plan, targets, 0.0),
+        agents=agents,
+        flight=UpFlight(**flight),
+        events=[GcsEvent(**e) for e in events],
+        processes=stats,
+        resources=Resources(
+            by_kind={kind: ProcessUsage(**r) for kind, r in resources.items()},
+            total_cpu_s=total_cpu,
+            wall_s=round(wall_s, 2),
+            mean_cores=round(total_cpu / wall_s, 3) if wall_s > 0 else None,
+            coverage_cores=coverage_cores,
+        ),
+    )
 
 
-def print_summary(doc: dict) -> None:
+def print_summary(up: UpDocument) -> None:
     """The summary of an :func:`up_document` on stderr: warnings, convergence, separation,
     resources, setpoint rates and the sitl's pace."""
+    doc = to_builtins(up)  # as its file reads: keys absent where the flight had none
     f = doc["flight"]
     r = doc["resources"]
     lines = ["", "summary"]
-    if "plan" in doc:
-        lines += [f"  {note}" for note in report.plan_notes(doc) if note.startswith("WARNING")]
+    lines += [
+        f"  {note}"
+        for note in report.plan_notes(up.plan, up.agents, up.mission)
+        if note.startswith("WARNING")
+    ]
     if f and f.get("braking"):
         lines += [f"  WARNING: {line}" for line in braking_warnings(f["braking"])]
     if f:

@@ -116,7 +116,7 @@ def test_csv_world_relative_to_the_fleet_file(tmp_path: Path) -> None:
         ('[mission.separation]\nenabled = "yes"\n', None, "mission.separation.enabled"),
         ("[mission.separation]\nsense_m = 1.0\n", None, "mission.separation"),
         ("[mission.separation]\nspeed = 1.0\n", None, "mission.separation.speed"),
-        ("[mission.separation]\nmax_speed_m_s = -1.0\n", None, "mission.separation"),
+        ("[mission.separation]\nmax_speed_m_s = -1.0\n", None, "mission.separation.max_speed_m_s"),
         ("gains = [1, 1, 1, 1]\n", None, "mission.gains"),
         ("pole = -1.0\ngains = [1, 2, 3, 4]\n", None, "mission.gains"),
         ("epsilon = 0.5\n", None, "mission.epsilon"),

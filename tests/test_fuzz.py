@@ -293,5 +293,6 @@ def test_a_flying_fleet_shrugs_off_hostile_payloads_and_mavlink_garbage(tmp_path
         )
     finally:
         session.close()
+        procs[3].kill()  # the gcs: the test is over, it is not given the fleet's landing to wait for
         for p in reversed(procs):
             p.stop(timeout_s=60.0)

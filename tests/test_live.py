@@ -17,7 +17,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -256,6 +256,10 @@ class LiveFleet:
 
     def close(self) -> None:
         self.session.close()
+        # the gcs is not given the fleet's landing to wait for (test_sigterm_lands_the_fleet
+        # owns that, and has stopped it already when every test ran)
+        if "gcs" in self.procs:
+            self.procs["gcs"].kill()
         for p in reversed(list(self.procs.values())):
             p.stop(timeout_s=60.0)
 
@@ -520,14 +524,27 @@ def test_with_on_gcs_loss_hold_the_fleet_holds_until_a_gcs_is_back(live: LiveFle
     assert not any(t["text"].startswith(("arm done", "takeoff done")) for t in s["events"])
 
 
-def _set_param(live: LiveFleet, agent: int, name: str, value: float) -> None:
-    c = MavClient(live.fleet.vehicle(agent).port, system_id=254)  # a second ground station
+def _set_params(live: LiveFleet, agents: Iterable[int], *params: tuple[str, float]) -> None:
+    """Set ``params`` (name, value), in order, on each of ``agents`` from a second ground station
+    per vehicle; every client says hello first, so that no vehicle's 1 Hz heartbeat is waited
+    for one after another."""
+    clients = {a: MavClient(live.fleet.vehicle(a).port, system_id=254) for a in agents}
     try:
-        c.connect()
-        reply = c.set_param_confirmed(name, value, timeout_s=30.0)
-        assert reply is not None, f"{name} = {value} on agent {agent}: no PARAM_VALUE in 30 s"
+        for c in clients.values():
+            c.heartbeat()
+        for c in clients.values():
+            c.connect()
+        for agent, c in clients.items():
+            for name, value in params:
+                reply = c.set_param_confirmed(name, value, timeout_s=30.0)
+                assert reply is not None, f"{name} = {value} on agent {agent}: no PARAM_VALUE in 30 s"
     finally:
-        c.close()
+        for c in clients.values():
+            c.close()
+
+
+def _set_param(live: LiveFleet, agent: int, name: str, value: float) -> None:
+    _set_params(live, [agent], (name, value))
 
 
 def test_a_lost_vehicle_is_reported_and_its_listeners_hold(live: LiveFleet) -> None:
@@ -556,9 +573,9 @@ def test_a_lost_vehicle_is_reported_and_its_listeners_hold(live: LiveFleet) -> N
 
 
 def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) -> None:
-    for agent in range(1, live.fleet.network.n_agents + 1):
-        _set_param(live, agent, "SIM_LINK_DELAY", 40.0)  # every datagram 40 ms late, both ways
-        _set_param(live, agent, "SIM_LINK_DROP", 5)  # and one in 5 lost at random
+    every = range(1, live.fleet.network.n_agents + 1)
+    # every datagram 40 ms late, both ways, and one in 5 lost at random
+    _set_params(live, every, ("SIM_LINK_DELAY", 40.0), ("SIM_LINK_DROP", 5))
     try:
         version = live.status()["mission_version"]
         bigger = live.tmp / "bigger.toml"
@@ -580,9 +597,7 @@ def test_packet_loss_and_delay_slow_the_fleet_but_it_converges(live: LiveFleet) 
         )
         assert not any(e["kind"] == "stage" and "timed out" in e["text"] for e in s["events"])
     finally:  # pass or fail, the fleet the next tests share gets clean links back
-        for agent in range(1, live.fleet.network.n_agents + 1):
-            _set_param(live, agent, "SIM_LINK_DROP", 0)
-            _set_param(live, agent, "SIM_LINK_DELAY", 0.0)
+        _set_params(live, every, ("SIM_LINK_DROP", 0), ("SIM_LINK_DELAY", 0.0))
 
 
 def test_the_geofence_holds_a_vehicle_whose_target_lies_beyond_it(live: LiveFleet) -> None:

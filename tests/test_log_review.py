@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -170,7 +171,7 @@ def test_a_log_cut_short_is_summarized_with_a_warning_and_repaired(
         assert reader.get_summary().statistics.message_count == linear
         assert sum(1 for _ in reader.iter_messages()) == linear
     again = logreview.summary_document(logreview.load(fixed))
-    assert again["complete"] and again["warning"] is None and again["flight"] == doc["flight"]
+    assert again.complete and again.warning is None and msgspec.to_builtins(again.flight) == doc["flight"]
     assert cli.main(["log", "repair", str(cut), "--out", str(cut)]) == 2
     assert "must not replace" in capsys.readouterr().err
     assert cut.read_bytes() == data[: int(len(data) * 0.6)]
@@ -263,15 +264,15 @@ def test_link_statistics_from_mavlink(tmp_path: Path) -> None:
             sp.pack(rx)
             rec.mavlink(t, 3, sp, direction="tx")
     doc = logreview.summary_document(logreview.load(path))
-    by_id = {a["id"]: a["link"] for a in doc["agents"]}
+    by_id = {a.id: a.link for a in doc.agents}
     three, four = by_id[3], by_id[4]
-    assert three["mavlink_rx"] == 90 and three["mavlink_seq_gaps"] == 10 and three["mavlink_tx"] == 100
-    assert three["mavlink_loss_fraction"] == pytest.approx(0.1)
-    assert three["setpoint_source"] == "SET_POSITION_TARGET_LOCAL_NED"
-    assert three["setpoint_rate_hz"] == pytest.approx(10.0)
-    assert four["mavlink_loss_fraction"] is None and four["mavlink_seq_duplicates"] == 69
-    assert four["mavlink_longest_silence_s"] == pytest.approx(3.1)
-    assert "mavlink_rx" not in by_id[5]
+    assert three.mavlink_rx == 90 and three.mavlink_seq_gaps == 10 and three.mavlink_tx == 100
+    assert three.mavlink_loss_fraction == pytest.approx(0.1)
+    assert three.setpoint_source == "SET_POSITION_TARGET_LOCAL_NED"
+    assert three.setpoint_rate_hz == pytest.approx(10.0)
+    assert four.mavlink_loss_fraction is None and four.mavlink_seq_duplicates == 69
+    assert four.mavlink_longest_silence_s == pytest.approx(3.1)
+    assert by_id[5].mavlink_rx is msgspec.UNSET
 
 
 def _chunk_offsets(data: bytes) -> list[int]:
@@ -312,6 +313,4 @@ def test_a_chunk_damaged_in_the_middle_is_reported_and_reading_goes_on(
     assert victim < resumed <= after if where == "payload" else resumed == after
     got = doc["log"]["messages"]
     assert 0.6 * total < got < total  # one chunk's messages lost, not every later one
-    assert doc["log"]["end_s"] == pytest.approx(
-        logreview.summary_document(logreview.load(log))["log"]["end_s"]
-    )
+    assert doc["log"]["end_s"] == pytest.approx(logreview.summary_document(logreview.load(log)).log.end_s)

@@ -89,6 +89,7 @@ _EXEC = "import os, sys; os.execvp('ip', ['ip', 'netns', 'exec', sys.argv[1], sy
 def fleet_across_hosts(tmp_path: Path) -> Iterator[tuple[Hosts, Path, list[Process]]]:
     hosts = Hosts(["ground", "sim", "hosta", "hostb"])
     procs: list[Process] = []
+    gcs: Process | None = None
     try:
         ground, sim = hosts.addr["ground"], hosts.addr["sim"]
         fleet_path = tmp_path / "fleet.toml"
@@ -157,9 +158,14 @@ def fleet_across_hosts(tmp_path: Path) -> Iterator[tuple[Hosts, Path, list[Proce
                         tmp_path / f"{host}-bridges-{ids}.log",
                     )
                 )
-        procs.append(_in(hosts, "ground", ["-m", "gcs", "run", *f], tmp_path / "gcs.log"))
+        gcs = _in(hosts, "ground", ["-m", "gcs", "run", *f], tmp_path / "gcs.log")
+        procs.append(gcs)
         yield hosts, fleet_path, procs
     finally:
+        # the test is over: the gcs is not given the fleet's landing to wait for on SIGTERM
+        # (test_live's test_sigterm_lands_the_fleet owns that), and then the rest stop
+        if gcs is not None:
+            gcs.kill()
         for p in reversed(procs):
             p.stop(timeout_s=60.0)
         hosts.close()

@@ -137,7 +137,8 @@ def secure_fleet(tmp_path: Path):
     )
     fleet_arg = ["--fleet", str(fleet_path)]
     v6 = fleet.vehicle(6)
-    procs = []
+    procs: list[Process] = []
+    gcs: Process | None = None
     try:
         procs.append(
             Process(
@@ -183,14 +184,17 @@ def secure_fleet(tmp_path: Path):
                 tmp_path / "bridge-6.log",
             )
         )
-        procs.append(
-            Process(
-                ["-m", "gcs", "run", *fleet_arg, "--zenoh", str(conf / "client-gcs.json5")],
-                tmp_path / "gcs.log",
-            )
+        gcs = Process(
+            ["-m", "gcs", "run", *fleet_arg, "--zenoh", str(conf / "client-gcs.json5")],
+            tmp_path / "gcs.log",
         )
+        procs.append(gcs)
         yield fleet, conf, procs
     finally:
+        # the test is over: the gcs is not given the fleet's landing to wait for on SIGTERM
+        # (test_live's test_sigterm_lands_the_fleet owns that), and then the rest stop
+        if gcs is not None:
+            gcs.kill()
         for p in reversed(procs):
             p.stop(timeout_s=60.0)
 
