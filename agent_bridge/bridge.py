@@ -48,14 +48,20 @@ class Bridge:
         mavlink_url: its vehicle, as a pymavlink URL (``udpout:127.0.0.1:5760``, a serial port).
         system_id: the vehicle's MAVLink system id if known (else learned from its heartbeat).
         signing_key: the MAVLink 2 signing key of the link, if it signs.
+        weight_solver: ``"closed"`` or ``"osqp"`` (:class:`covernet.law.FollowerLaw`).
     """
 
     def __init__(
-        self, agent_id: int, mavlink_url: str, system_id: int | None = None, signing_key: bytes | None = None
+        self,
+        agent_id: int,
+        mavlink_url: str,
+        system_id: int | None = None,
+        signing_key: bytes | None = None,
+        weight_solver: str = "closed",
     ) -> None:
         self.agent_id = agent_id
         self.url = mavlink_url
-        self.policy = BridgePolicy(agent_id, system_id)
+        self.policy = BridgePolicy(agent_id, system_id, weight_solver)
         self.link = MavConnection(
             mavlink_url,
             system_id or agent_id % 255 or 1,

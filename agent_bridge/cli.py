@@ -107,6 +107,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--stats-json", type=Path, default=None, help="on exit, write each bridge's counts and latencies here"
     )
+    parser.add_argument(
+        "--weight-solver",
+        choices=("closed", "osqp"),
+        default="closed",
+        help="the weight QP: closed (default), its exact solution by active sets; osqp, OSQP "
+        "warm-started and checked against the closed form to 1e-6 (loads scipy: about 0.6 s and "
+        "40 MB more per process)",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return parser
 
@@ -129,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                 parser.error("--ids needs --fleet (the vehicles' links come from the fleet file)")
             from fleet.fleetfile import load
 
-            fleet = load(args.fleet)
+            fleet = load(args.fleet, spawns=False)  # the links only: no spawn grid, no scipy
             fleet_name = fleet_name or fleet.name
             router = args.router or fleet.zenoh.router
             bad = [i for i in args.ids if not 1 <= i <= fleet.network.n_agents]
@@ -159,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         if args.signing_key_file is not None:
             key = read_key_file(args.signing_key_file)
-        bridges = [Bridge(agent_id, url, sysid, key) for agent_id, url, sysid in specs]
+        bridges = [Bridge(agent_id, url, sysid, key, args.weight_solver) for agent_id, url, sysid in specs]
     except MavlinkUrlError as exc:
         print(f"agent-bridge: error: --mavlink: {exc}", file=sys.stderr)
         return 2

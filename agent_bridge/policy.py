@@ -73,8 +73,11 @@ class BridgePolicy(FollowerDecisions):
             by the link from the vehicle's heartbeat).
     """
 
-    def __init__(self, agent_id: int, system_id: int | None = None) -> None:
+    def __init__(self, agent_id: int, system_id: int | None = None, weight_solver: str = "closed") -> None:
         self.agent_id = agent_id
+        #: the weight QP's solver (:class:`covernet.law.FollowerLaw`): the closed form, or OSQP
+        #: checked by it (which loads scipy)
+        self.weight_solver = weight_solver
         self.vehicle_sysid = system_id
         self.mission: Mission | None = None
         self.spec: AgentSpec | None = None
@@ -150,7 +153,7 @@ class BridgePolicy(FollowerDecisions):
                 self.law = FollowerLaw(
                     mission.dim,
                     mission.epsilon,
-                    "osqp",
+                    self.weight_solver,
                     mission.centroid,
                     None if clear is None else clear.clear_m,
                 )

@@ -1,7 +1,8 @@
 """covernet: the coverage neural network of Rastgoftar's "Deep and Decentralized Multi-Agent
 Coverage of a Target with Unknown Distribution", as read in DESIGN.md.
 
-Pure numpy, scipy and osqp: importing it loads neither zenoh nor pymavlink.
+Pure numpy, scipy and osqp: importing it loads neither zenoh nor pymavlink, and the in-flight
+law loads neither scipy nor osqp (the functions that need them import them).
 """
 
 from covernet.errors import CovernetError, GainError, GeometryError, TargetError

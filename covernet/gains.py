@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from covernet.errors import GainError
 
@@ -103,5 +102,7 @@ def discretize(gains: Gains, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     aug = np.zeros((5, 5))
     aug[:4, :4] = a
     aug[:4, 4] = b
+    import scipy.linalg  # the sitl's and the dry run's only: a bridge flies without scipy
+
     phi = scipy.linalg.expm(aug * dt_s)
     return phi[:4, :4], phi[:4, 4]

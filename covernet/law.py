@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from covernet import geometry, placement
 from covernet.network import Network
@@ -322,6 +321,8 @@ class FleetLaw:
         ahead = xy if velocities is None else placement.ahead(xy, velocities[:, :2])
         first = net.first_follower
         spots = np.einsum("fk,fkc->fc", self.weights, zones)
+        from scipy.spatial import cKDTree  # the dry run's only: a bridge flies without scipy
+
         tree = cKDTree(xy)
         ahead_tree = cKDTree(ahead)
         for f, near in enumerate(ahead_tree.query_ball_point(spots, clear.clear_m)):

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from covernet import geometry, placement
 from covernet.network import Network
@@ -315,6 +314,8 @@ def _keep_clear(
     layer = int(network.layer[first + rows[0]])
     earlier_rows = np.flatnonzero(network.layer[first:] < layer)
     before = np.concatenate([np.arange(network.n_boundary + 1), first - 1 + earlier_rows])
+    from scipy.spatial import cKDTree  # the planner's only: a bridge flies without scipy
+
     tree = cKDTree(desired[before, :2])
     layer_xy = np.zeros((0, 2))
     layer_ids: list[int] = []

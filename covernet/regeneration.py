@@ -15,7 +15,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 @lru_cache(maxsize=16)
@@ -67,6 +66,8 @@ class Regenerator:
         self.dim = self.points.shape[1]
         self.bary = lattice(self.dim, int(resolution))
         # an unbalanced tree builds twice as fast; worth it only for large sets
+        from scipy.spatial import cKDTree  # the sitl's and the dry run's only
+
         large = len(self.points) > 100_000
         self.tree = cKDTree(self.points, balanced_tree=not large, compact_nodes=not large)
         self.neighbours = min(int(neighbours), len(self.points))

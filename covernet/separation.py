@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from covernet.placement import Clearance
 
@@ -429,6 +428,8 @@ def reported_pairs(
     speed = np.hypot(vel_m_s[:, 0], vel_m_s[:, 1])
     if candidates is None:
         radius = float(report_radius_m(params, speed.max(initial=0.0), speed.max(initial=0.0)))
+        from scipy.spatial import cKDTree  # the sitl's and the dry run's only
+
         candidates = cKDTree(pos_m[:, :2]).query_pairs(radius, output_type="ndarray")
     empty = np.zeros(0, dtype=np.int64)
     if len(candidates) == 0:

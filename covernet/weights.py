@@ -17,8 +17,6 @@ import itertools
 from functools import lru_cache
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from covernet import geometry
 
@@ -147,6 +145,10 @@ class WeightQP:
     """
 
     def __init__(self, dim: int, epsilon: float) -> None:
+        # OSQP needs scipy: loaded only by the agents that solve with it
+        import osqp
+        import scipy.sparse as sp
+
         k = dim + 1
         if not 0 <= epsilon < 1.0 / k:
             raise ValueError(f"epsilon must lie in [0, 1/{k})")
@@ -157,6 +159,7 @@ class WeightQP:
         cons = sp.csc_matrix(np.vstack([np.ones((1, k)), np.eye(k)]))
         lower = np.concatenate([[1.0], np.full(k, epsilon)])
         upper = np.ones(k + 1)
+        self._solved = osqp.SolverStatus.OSQP_SOLVED
         self._solver = osqp.OSQP()
         self._solver.setup(pattern, np.zeros(k), cons, lower, upper, **OSQP_SETTINGS)
         # CSC of an upper triangle stores column by column, rows ascending
@@ -208,7 +211,7 @@ class WeightQP:
 
     def _osqp(self) -> np.ndarray | None:
         res = self._solver.solve(raise_error=False)
-        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.isfinite(res.x).all():
+        if res.info.status_val != self._solved or not np.isfinite(res.x).all():
             return None
         w = np.maximum(np.asarray(res.x, dtype=float), self.epsilon)
         return w / w.sum()

@@ -117,7 +117,7 @@ def _overrides(path: Path, entries: list[VehicleEntry], count: int) -> dict[int,
     return overrides
 
 
-def _vehicles(path: Path, t: VehiclesTable, network: Network) -> tuple[Vehicle, ...]:
+def _vehicles(path: Path, t: VehiclesTable, network: Network, spawns: bool) -> tuple[Vehicle, ...]:
     count = network.n_agents
     base, stride = t.mavlink_base_port, t.mavlink_port_stride
     if base + stride * (count - 1) > 65535:
@@ -127,10 +127,11 @@ def _vehicles(path: Path, t: VehiclesTable, network: Network) -> tuple[Vehicle, 
             f"{count} vehicles {stride} ports apart from {base} run past port 65535",
         )
     overrides = _overrides(path, t.vehicle, count)
-    if t.spawn == "grid":
+    xy: np.ndarray | None = None
+    if t.spawn == "grid" and spawns:
         origin = (float(t.origin[0]), float(t.origin[1]))
         xy = reference_grid(network, t.spacing_m, origin) if count > 1 else grid_positions(1, t.spacing_m)
-    else:
+    elif t.spawn != "grid":
         missing = [a for a in range(1, count + 1) if a not in overrides or overrides[a].spawn is None]
         if missing:
             raise _fail(
@@ -143,7 +144,7 @@ def _vehicles(path: Path, t: VehiclesTable, network: Network) -> tuple[Vehicle, 
     for agent in range(1, count + 1):
         entry = overrides.get(agent, VehicleEntry(id=agent))
         sid = agent if count <= MAX_SYSTEM_ID else (agent - 1) % MAX_SYSTEM_ID + 1
-        spawn_xy = (float(xy[agent - 1, 0]), float(xy[agent - 1, 1]))
+        spawn_xy = None if xy is None else (float(xy[agent - 1, 0]), float(xy[agent - 1, 1]))
         vehicles.append(
             Vehicle(
                 agent,
@@ -153,12 +154,12 @@ def _vehicles(path: Path, t: VehiclesTable, network: Network) -> tuple[Vehicle, 
                 spawn_xy if entry.spawn is None else (float(entry.spawn[0]), float(entry.spawn[1])),
             )
         )
-    _check_apart(path, vehicles)
+    _check_apart(path, vehicles, spawns)
     return tuple(vehicles)
 
 
-def _check_apart(path: Path, vehicles: list[Vehicle]) -> None:
-    """No two vehicles share an endpoint or spawn within 1 m of each other."""
+def _check_apart(path: Path, vehicles: list[Vehicle], spawns: bool) -> None:
+    """No two vehicles share an endpoint or (``spawns``) spawn within 1 m of each other."""
     endpoints: dict[tuple[str, int], int] = {}
     for v in vehicles:
         key = (v.host, v.port)
@@ -169,6 +170,8 @@ def _check_apart(path: Path, vehicles: list[Vehicle]) -> None:
                 f"agents {endpoints[key]} and {v.agent_id} share the endpoint {v.host}:{v.port}",
             )
         endpoints[key] = v.agent_id
+    if not spawns:
+        return
     spawn_arr = np.array([v.spawn_xy for v in vehicles])
     if len(spawn_arr) > 1:
         from scipy.spatial import cKDTree
@@ -226,11 +229,14 @@ def _decode(path: Path, raw: dict[str, Any]) -> FleetFileDoc:
     return doc
 
 
-def load(path: str | Path | None = None) -> Fleet:
+def load(path: str | Path | None = None, *, spawns: bool = True) -> Fleet:
     """Load and validate a fleet file.
 
     Args:
         path: the TOML file; None loads the built-in default mission (``deploy/fleet.toml``).
+        spawns: work out the spawn grid (an assignment by scipy) and check the spawns apart;
+            False leaves a grid's spawns out (``Vehicle.spawn_xy`` None), for the bridges,
+            which need only the vehicles' links.
 
     Raises:
         FleetFileError: one line naming the file and the field.
@@ -257,7 +263,7 @@ def load(path: str | Path | None = None) -> Fleet:
     mission = mission_spec(path, doc.mission)
     network = _network(path, mission)
     signing_key, signing_key_path = _signing_key(path, doc.vehicles.signing_key_file)
-    vehicles = _vehicles(path, doc.vehicles, network)
+    vehicles = _vehicles(path, doc.vehicles, network, spawns)
     world = _world(path, doc.world)
     zenoh = _zenoh(path, doc.zenoh)
     return Fleet(

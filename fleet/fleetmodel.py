@@ -74,7 +74,7 @@ class Vehicle:
     system_id: int
     host: str
     port: int
-    spawn_xy: tuple[float, float]
+    spawn_xy: tuple[float, float] | None  # None: loaded without its spawns
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,8 @@ class Fleet:
     def spawn_positions(self) -> np.ndarray:
         """``(N, 3)`` map-frame start positions at mission altitude (n = 2) or at the spawn
         height of the polytope's lowest vertex (n = 3)."""
+        if any(v.spawn_xy is None for v in self.vehicles):
+            raise ValueError(f"{self.path}: loaded without its spawns (fleet.fleetfile.load(spawns=False))")
         xy = np.array([v.spawn_xy for v in self.vehicles])
         z = (
             self.mission.altitude_m
