@@ -188,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     try:
-        session = open_client(router, config, args.zenoh_timeout_s, lambda: stopping["flag"])
+        session = open_client(
+            router, config, args.zenoh_timeout_s, lambda: stopping["flag"], shared_memory=False
+        )
     except ZenohUnavailableError as exc:
         print(f"agent-bridge: error: {exc}", file=sys.stderr)
         for b in bridges:

@@ -113,6 +113,7 @@ def one_process(fleet: Path, count: int, solver: str) -> dict:
     lines = _Lines(proc)
     try:
         ready = lines.wait_for("bridging agent", 20.0)
+        ready_rss_mb = psutil.Process(proc.pid).memory_info().rss / 2**20 if proc.poll() is None else None
         mission = lines.wait_for("mission ", 20.0)
         time.sleep(1.0)  # the laws built and a few ticks run
         rss_mb = psutil.Process(proc.pid).memory_info().rss / 2**20 if proc.poll() is None else None
@@ -133,6 +134,7 @@ def one_process(fleet: Path, count: int, solver: str) -> dict:
         "solver": solver,
         "ready_s": ready - started,
         "mission_s": mission - started,
+        "ready_rss_mb": ready_rss_mb,
         "rss_mb": rss_mb,
         "rss_mb_per_bridge": None if rss_mb is None else rss_mb / count,
         "loaded": mapped,
@@ -181,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(1.0)
             server.start()
             time.sleep(1.0)
+            progress("a first process, not counted (the router's and the disk's caches)")
+            one_process(fleet, 1, "closed")
             for count in (1, 4):
                 for solver in ("closed", "osqp"):
                     for _ in range(args.repeat):
@@ -198,18 +202,24 @@ def main(argv: list[str] | None = None) -> int:
         f"bridge process start-up and memory, {args.repeat} runs each (median); goals: ready <= "
         f"{GOAL_READY_S} s, <= {GOAL_RSS_MB:.0f} MB"
     )
-    print("| bridges | --weight-solver | ready s | mission s | RSS MB | RSS MB / bridge | scipy loaded |")
-    print("|---:|---|---:|---:|---:|---:|---|")
+    print(
+        "| bridges | --weight-solver | ready s | mission s | RSS MB ready | RSS MB | RSS MB / bridge | scipy loaded |"
+    )
+    print("|---:|---|---:|---:|---:|---:|---:|---|")
     table = []
     for count in (1, 4):
         for solver in ("closed", "osqp"):
             mine = [r for r in runs if r["bridges"] == count and r["solver"] == solver]
-            med = {k: sorted(r[k] for r in mine)[len(mine) // 2] for k in ("ready_s", "mission_s", "rss_mb")}
+            med = {
+                k: sorted(r[k] for r in mine)[len(mine) // 2]
+                for k in ("ready_s", "mission_s", "ready_rss_mb", "rss_mb")
+            }
             loaded = sorted({x for r in mine for x in r["loaded"]})
             row = {"bridges": count, "solver": solver, **med, "loaded": loaded}
             table.append(row)
             print(
-                f"| {count} | {solver} | {med['ready_s']:.2f} | {med['mission_s']:.2f} | {med['rss_mb']:.0f} | "
+                f"| {count} | {solver} | {med['ready_s']:.2f} | {med['mission_s']:.2f} | {med['ready_rss_mb']:.0f} | "
+                f"{med['rss_mb']:.0f} | "
                 f"{med['rss_mb'] / count:.1f} | {', '.join(loaded) or 'no'} |"
             )
     if args.json is not None:

@@ -36,15 +36,20 @@ def _limits(conf: zenoh.Config) -> zenoh.Config:
     return conf
 
 
-def client_config(router: str, config_path: Path | None = None) -> zenoh.Config:
+def client_config(router: str, config_path: Path | None = None, shared_memory: bool = True) -> zenoh.Config:
     """A client configuration: ``config_path`` (a JSON5 file) if given, else the router endpoint.
 
-    Multicast scouting is always switched off (the fleet never relies on it).
+    Multicast scouting is always switched off (the fleet never relies on it). ``shared_memory``
+    False keeps Zenoh's shared memory out of the session: a peer on the same host then sends it
+    copies, as one on another host always does, instead of mapping its 16 MiB pool into this
+    process (a bridge on a companion computer never shares a host with the sitl or the gcs).
     """
     if config_path is not None:
         conf = zenoh.Config.from_file(str(config_path))
     else:
         conf = zenoh.Config.from_json5(json.dumps({"mode": "client", "connect": {"endpoints": [router]}}))
+    if not shared_memory:
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     return _limits(conf)
 
 
@@ -76,6 +81,7 @@ def open_client(
     config_path: Path | None = None,
     timeout_s: float = 30.0,
     should_stop: Callable[[], bool] | None = None,
+    shared_memory: bool = True,
 ) -> zenoh.Session:
     """Open a client session, waiting for the router.
 
@@ -84,6 +90,7 @@ def open_client(
         config_path: a full JSON5 config (TLS, access control) instead of the endpoint.
         timeout_s: how long to keep trying.
         should_stop: polled between attempts; True gives up at once (Ctrl-C).
+        shared_memory: see :func:`client_config`.
 
     Raises:
         ZenohUnavailableError: no router answered within ``timeout_s``.
@@ -93,7 +100,7 @@ def open_client(
     warned = False
     while True:
         try:
-            return zenoh.open(client_config(router, config_path))
+            return zenoh.open(client_config(router, config_path, shared_memory))
         except zenoh.ZError as exc:
             if time.monotonic() >= deadline or (should_stop is not None and should_stop()):
                 raise ZenohUnavailableError(
