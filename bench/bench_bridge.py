@@ -162,6 +162,28 @@ def _serve_mission(fleet_path: Path, stop: threading.Event) -> None:
         session.close()
 
 
+def report(doc: dict) -> list[str]:
+    """The markdown table of a run (medians of ``doc["repeat"]`` processes per row)."""
+    lines = [
+        "| bridges | --weight-solver | ready s | mission s | RSS MB ready | RSS MB | RSS MB / bridge | scipy loaded |",
+        "|---:|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for row in doc["table"]:
+        lines.append(
+            f"| {row['bridges']} | {row['solver']} | {row['ready_s']:.2f} | {row['mission_s']:.2f} | "
+            f"{row['ready_rss_mb']:.0f} | {row['rss_mb']:.0f} | {row['rss_mb'] / row['bridges']:.1f} | "
+            f"{', '.join(row['loaded']) or 'no'} |"
+        )
+    one = next(r for r in doc["table"] if r["bridges"] == 1 and r["solver"] == "closed")
+    verdict = "PASS" if one["ready_s"] <= GOAL_READY_S and one["rss_mb"] <= GOAL_RSS_MB else "MISS"
+    return [
+        *lines,
+        "",
+        f"goal (one bridge, the default solver): ready <= {GOAL_READY_S} s and <= {GOAL_RSS_MB:.0f} MB: "
+        f"{verdict} ({one['ready_s']:.2f} s, {one['rss_mb']:.0f} MB); medians of {doc['repeat']} processes each",
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fleet", type=Path, default=REPO / "deploy" / "fleet.toml")
@@ -198,32 +220,18 @@ def main(argv: list[str] | None = None) -> int:
             server.join(5.0)
             os.kill(router.pid, signal.SIGTERM)
             router.wait(10)
-    print(
-        f"bridge process start-up and memory, {args.repeat} runs each (median); goals: ready <= "
-        f"{GOAL_READY_S} s, <= {GOAL_RSS_MB:.0f} MB"
-    )
-    print(
-        "| bridges | --weight-solver | ready s | mission s | RSS MB ready | RSS MB | RSS MB / bridge | scipy loaded |"
-    )
-    print("|---:|---|---:|---:|---:|---:|---:|---|")
     table = []
     for count in (1, 4):
         for solver in ("closed", "osqp"):
             mine = [r for r in runs if r["bridges"] == count and r["solver"] == solver]
-            med = {
-                k: sorted(r[k] for r in mine)[len(mine) // 2]
-                for k in ("ready_s", "mission_s", "ready_rss_mb", "rss_mb")
-            }
+            keys = ("ready_s", "mission_s", "ready_rss_mb", "rss_mb")
+            med = {k: sorted(r[k] for r in mine)[len(mine) // 2] for k in keys}
             loaded = sorted({x for r in mine for x in r["loaded"]})
-            row = {"bridges": count, "solver": solver, **med, "loaded": loaded}
-            table.append(row)
-            print(
-                f"| {count} | {solver} | {med['ready_s']:.2f} | {med['mission_s']:.2f} | {med['ready_rss_mb']:.0f} | "
-                f"{med['rss_mb']:.0f} | "
-                f"{med['rss_mb'] / count:.1f} | {', '.join(loaded) or 'no'} |"
-            )
+            table.append({"bridges": count, "solver": solver, **med, "loaded": loaded})
+    doc = {"machine": machine_info(), "repeat": args.repeat, "table": table, "runs": runs}
+    print("\n".join(report(doc)))
     if args.json is not None:
-        args.json.write_text(json.dumps({"machine": machine_info(), "table": table, "runs": runs}, indent=1))
+        args.json.write_text(json.dumps(doc, indent=1))
     return 0
 
 

@@ -194,12 +194,13 @@ def run(args: argparse.Namespace, work: Path) -> dict:
         mp = psutil.Process(mavproxy.pid)
         s0, t0, busy0 = status(), time.time(), busy_s()
         (g0, _, _), (m0, _, _) = tree_usage(gcs), tree_usage(mp)
+        ours0, kinds0 = kids.cpu_seconds() + m0, kids.resources()  # the fleet, both tools, this script
         peak_g = peak_m = procs_m = 0
         while time.time() < t0 + args.window_s:
             time.sleep(min(1.0, max(0.0, t0 + args.window_s - time.time())))
             (g1, rss_g, _), (m1, rss_m, procs_m) = tree_usage(gcs), tree_usage(mp)
             peak_g, peak_m = max(peak_g, rss_g), max(peak_m, rss_m)
-        t1, busy1 = time.time(), busy_s()
+        t1, busy1, ours1, kinds1 = time.time(), busy_s(), kids.cpu_seconds() + m1, kids.resources()
         s1 = status()
         progress("window done; stopping every process by its PID")
     finally:
@@ -226,11 +227,14 @@ def run(args: argparse.Namespace, work: Path) -> dict:
         "coverage_s": [s0.get("coverage_time_s"), s1.get("coverage_time_s")],
         "converged_s": s1.get("converged_s"),
         "machine_busy_cores": round((busy1 - busy0) / wall, 2),
+        "others_cores": round(max(0.0, busy1 - busy0 - (ours1 - ours0)) / wall, 2),
+        "cores_by_kind": {k: round((e["cpu_s"] - kinds0[k]["cpu_s"]) / wall, 3) for k, e in kinds1.items()},
         "machine_cores": psutil.cpu_count(),
         "load_average": [round(x, 2) for x in os.getloadavg()],
         "gcs": figures(n, g1 - g0, wall, peak_g)
         | {
             "links_ok": sum(a["link"] == "ok" for a in agents),
+            "links_heard": sum(a["link_rate_hz"] > 0 for a in agents),
             "mavlink_msgs_per_s": round(sum(a["link_rate_hz"] for a in agents), 1),
             "mcap_mb": round(rec1.get("bytes", 0) / 2**20, 2),
             "mcap_mb_in_window": round((rec1.get("bytes", 0) - rec0.get("bytes", 0)) / 2**20, 2),
@@ -274,9 +278,11 @@ def report(doc: dict) -> list[str]:
         f"{doc['mode']}: {doc['window_s']:.1f} s while the fleet covered (coverage {doc['coverage_s'][0]} "
         f"-> {doc['coverage_s'][1]} simulated s, converged to 0.5 m at {doc['converged_s']} s, the sitl at "
         f"{doc['sitl_pace']:.2f}x real time); machine {doc['machine_busy_cores']:.2f} of "
-        f"{doc['machine_cores']} cores busy, load {doc['load_average']}",
-        f"* gcs: supervises {g['links_ok']}/{g['vehicles']} links up and their bridges, "
-        f"{g['mavlink_msgs_per_s']:.0f} MAVLink msgs/s in; records an MCAP of {g['mcap_mb']:.1f} MB "
+        f"{doc['machine_cores']} cores busy ({doc['others_cores']:.2f} outside the fleet's processes and "
+        f"the tools: other users, the kernel), load {doc['load_average']}",
+        f"* gcs: supervises {g['vehicles']} links and their bridges ({g['links_heard']} links heard and "
+        f"{g['mavlink_msgs_per_s']:.0f} MAVLink msgs/s in the last 2 s, {g['links_ok']} up by its "
+        f"heartbeat timeout); records an MCAP of {g['mcap_mb']:.1f} MB "
         f"(+{g['mcap_mb_in_window']:.1f} MB, {g['mcap_messages_in_window']:,} messages in the window)",
         f"* MAVProxy (--streamrate {m['streamrate']}): {m['vehicles']} links, {m['systems_heard']} "
         f"vehicles heard in the window, {m['received']:,} messages received ({m['received_per_s']:.0f}/s), "

@@ -24,7 +24,7 @@ from bench.benchutil import machine_info
 from bench.tables import earlier_sections, render
 
 REPO = Path(__file__).resolve().parent.parent
-PARTS = ("method", "separation", "maps", "sitl", "live", "recorder", "large")
+PARTS = ("method", "separation", "maps", "sitl", "live", "mavproxy", "bridge", "recorder", "large")
 #: Random maps of the default mission (bench.bench_maps): how many, and each dry run's length.
 MAPS = 200
 MAPS_QUICK = 30
@@ -138,6 +138,19 @@ def part_live(tmp: Path, quick: bool) -> dict:
         ],
         3600,
     )
+    return json.loads(out.read_text())
+
+
+def part_mavproxy(tmp: Path, quick: bool) -> dict:
+    out = tmp / "mavproxy.json"
+    # the first run makes MAVProxy's own venv from PyPI (about 30 s)
+    run(["-m", "bench.bench_mavproxy", "--window-s", "15" if quick else "30", "--json", str(out)], 1200)
+    return json.loads(out.read_text())
+
+
+def part_bridge(tmp: Path, quick: bool) -> dict:
+    out = tmp / "bridge.json"
+    run(["-m", "bench.bench_bridge", "--repeat", "1" if quick else "3", "--json", str(out)], 600)
     return json.loads(out.read_text())
 
 

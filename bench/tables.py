@@ -153,6 +153,18 @@ def md_live(doc: dict) -> list[str]:
     return lines
 
 
+def md_mavproxy(doc: dict) -> list[str]:
+    from bench.bench_mavproxy import report
+
+    return report(doc)
+
+
+def md_bridge(doc: dict) -> list[str]:
+    from bench.bench_bridge import report
+
+    return report(doc)
+
+
 def md_recorder(doc: dict) -> list[str]:
     lines = [
         "| agents | messages/s at the live rate | recorder CPU at the live rate | file size | sustained write | `gcs log summary` |",
@@ -289,6 +301,8 @@ def render(
         ),
         ("sitl", "sitl: vehicles per core (`bench.bench_sitl`)", md_sitl),
         ("live", "The live fleet, real time (`bench.bench_live --layers ...`)", md_live),
+        ("mavproxy", "The gcs against MAVProxy on the same vehicles (`bench.bench_mavproxy`)", md_mavproxy),
+        ("bridge", "A bridge process: start-up and memory (`bench.bench_bridge`)", md_bridge),
         ("recorder", "The flight recorder (`bench.bench_recorder --layers ...`)", md_recorder),
         ("large", "Large live fleets, slower than real time (`gcs up --speedup`)", md_large),
     ]

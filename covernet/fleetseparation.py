@@ -10,19 +10,13 @@ from __future__ import annotations
 import numpy as np
 
 from covernet.separation import (
-    DETOUR_SLACK_M,
-    NEAR_M,
-    STANDING_M_S,
     SeparationParams,
     own_reach_m,
     reported_pairs,
     separate_one,
     stop_room_m,
+    way_is_clear,
 )
-
-#: How far inside every test the batch must be to decide an agent itself, metres: rounding
-#: (a dot product summed in another order) never flips a decision made with this room.
-ROOM_M = 1e-7
 
 
 def limit_speed_fleet(setpoints_m: np.ndarray, pos_m: np.ndarray, params: SeparationParams) -> np.ndarray:
@@ -81,13 +75,11 @@ def _needs_one_by_one(
     params: SeparationParams,
 ) -> np.ndarray:
     """``(N,)``: the agents whose speed-limited setpoint ``out_m`` may be corrected (outside a
-    face of the cell, or a standing vehicle near the straight way to it), by ``ROOM_M``."""
+    face of the cell, or a standing vehicle near the straight way to it): see :func:`way_is_clear`."""
     n = len(pos_m)
     rel = pos_m[me, :2] - pos_m[other, :2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
     hard = np.zeros(n, dtype=bool)
-    # one exactly on another, or nearly: its direction is a convention separate_one owns
-    hard[me[dist <= 1e-6 + ROOM_M]] = True
     away = rel / np.maximum(dist, 1e-6)[:, None]
     vel = vel_m_s[:, :2]
     own_vel = vel[me]
@@ -98,21 +90,6 @@ def _needs_one_by_one(
     half_gap = (dist - params.rest_m) / 2.0
     limit = np.maximum(half_gap - (own_reach + their_reach) / 2.0, np.minimum(half_gap, 0.0))
     goal = out_m[me, :2] - pos_m[me, :2]
-    # the goal on the far side of any face (binding or not: inside all is inside the binding ones)
-    outside = (-(away[:, 0] * goal[:, 0] + away[:, 1] * goal[:, 1])) > limit + 1e-9 - ROOM_M
-    hard[me[outside]] = True
-    # a standing vehicle near the straight way: the detour may turn the way
-    standing = (speed[other] < STANDING_M_S + ROOM_M) & (dist <= NEAR_M + ROOM_M)
-    if standing.any():
-        radius_m = params.rest_m + DETOUR_SLACK_M
-        centre = -rel[standing]
-        g = goal[standing]
-        radius = np.minimum(radius_m, np.hypot(centre[:, 0], centre[:, 1]) - 1e-3)
-        gg = np.maximum(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1], 1e-24)
-        t = np.clip((centre[:, 0] * g[:, 0] + centre[:, 1] * g[:, 1]) / gg, 0.0, 1.0)
-        to_line = np.hypot(centre[:, 0] - t * g[:, 0], centre[:, 1] - t * g[:, 1])
-        # one on the goal is left out of the way there; near that edge, ask separate_one
-        on_goal = np.hypot(centre[:, 0] - g[:, 0], centre[:, 1] - g[:, 1]) < radius + ROOM_M
-        across = to_line < radius - 1e-9 + ROOM_M
-        hard[me[standing][across | on_goal]] = True
+    clear = way_is_clear(goal, away, limit, rel, speed[other], dist, params)
+    hard[me[~clear]] = True
     return hard

@@ -245,6 +245,12 @@ def separate_one(
     if holding:
         limit = np.where(half_gap < 0.0, half_gap, np.inf)
     goal = out[:2] - pos_m[:2]
+    if not holding and others_vel_m_s is not None:
+        their_speed = np.hypot(their_vel[:, 0], their_vel[:, 1])
+        if way_is_clear(np.broadcast_to(goal, rel.shape), away, limit, rel, their_speed, dist, params).all():
+            # what the detour and the projection below give when nothing is in the way
+            out[:2] = pos_m[:2] + goal
+            return out
     goal_m = float(np.hypot(*goal))
     wanted = goal
     if not holding and others_vel_m_s is not None:
@@ -264,6 +270,51 @@ def separate_one(
             step = _project(_turned_right(way_dir) * min(goal_m, TURN_REACH_M), away, limit)
     out[:2] = pos_m[:2] + step
     return out
+
+
+#: How far inside every test :func:`way_is_clear` must be to clear a pair, metres: rounding (a
+#: dot product summed in another order) never flips a decision made with this room.
+CLEAR_ROOM_M = 1e-7
+
+
+def way_is_clear(
+    goal_m: np.ndarray,
+    away: np.ndarray,
+    limit_m: np.ndarray,
+    rel_m: np.ndarray,
+    their_speed_m_s: np.ndarray,
+    dist_m: np.ndarray,
+    params: SeparationParams,
+) -> np.ndarray:
+    """Per pair (an agent and a vehicle it is reported), whether the agent's goal is clear of
+    that vehicle with ``CLEAR_ROOM_M`` to spare: inside the pair's face of the cell, and the
+    vehicle, if it stands within ``NEAR_M``, neither across the straight way nor at the goal.
+    An agent clear of every vehicle reported flies its goal: :func:`separate_one` would give it.
+
+    Args:
+        goal_m: ``(P, 2)`` the agent's goal, an offset from it, metres.
+        away, limit_m: ``(P, 2)`` and ``(P,)`` the face (unit vector from the vehicle to the
+            agent, and the limit towards it).
+        rel_m, dist_m: ``(P, 2)`` agent minus vehicle, and its length.
+        their_speed_m_s: ``(P,)`` the vehicle's horizontal speed.
+
+    Returns:
+        ``(P,)`` bool.
+    """
+    g = goal_m
+    # one on another, or nearly: its direction is a convention separate_one owns
+    clear = dist_m > 1e-6 + CLEAR_ROOM_M
+    clear &= -(away[:, 0] * g[:, 0] + away[:, 1] * g[:, 1]) <= limit_m + 1e-9 - CLEAR_ROOM_M
+    standing = (their_speed_m_s < STANDING_M_S + CLEAR_ROOM_M) & (dist_m <= NEAR_M + CLEAR_ROOM_M)
+    if standing.any():
+        centre, g = -rel_m[standing], g[standing]
+        radius = np.minimum(params.rest_m + DETOUR_SLACK_M, np.hypot(centre[:, 0], centre[:, 1]) - 1e-3)
+        gg = np.maximum(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1], 1e-24)
+        t = np.clip((centre[:, 0] * g[:, 0] + centre[:, 1] * g[:, 1]) / gg, 0.0, 1.0)
+        to_line = np.hypot(centre[:, 0] - t * g[:, 0], centre[:, 1] - t * g[:, 1])
+        on_goal = np.hypot(centre[:, 0] - g[:, 0], centre[:, 1] - g[:, 1]) < radius + CLEAR_ROOM_M
+        clear[standing] &= (to_line >= radius - 1e-9 + CLEAR_ROOM_M) & ~on_goal
+    return clear
 
 
 def detour_offset(goal_m: np.ndarray, standing_m: np.ndarray, radius_m: float) -> np.ndarray:
