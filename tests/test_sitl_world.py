@@ -185,3 +185,25 @@ def test_proximity_readings_while_someone_is_near_then_one_empty_reading() -> No
         bridge_side.close()
         sensor_side.close()
         router.close()
+
+
+def test_a_session_without_shared_memory_gets_large_answers_whole() -> None:
+    """A bridge's session keeps Zenoh's shared memory out (``shared_memory=False``): a peer on
+    the same host that would send a large answer through its pool sends it a copy, intact."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    conf = client_config(endpoint, shared_memory=False)
+    assert conf.get_json("transport/shared_memory/enabled") == "false"
+    router = zenoh.open(router_config([endpoint]))
+    sensor_side = zenoh.open(client_config(endpoint))
+    bridge_side = zenoh.open(conf)
+    answer = np.random.default_rng(5).bytes(200_000)  # far above Zenoh's 3 KB shared-memory threshold
+    queryable = sensor_side.declare_queryable("prox/answer", lambda q: q.reply("prox/answer", answer))
+    try:
+        time.sleep(0.5)
+        replies = [r for r in bridge_side.get("prox/answer", timeout=5.0) if r.ok is not None]
+        assert [r.ok.payload.to_bytes() for r in replies] == [answer]
+    finally:
+        queryable.undeclare()
+        bridge_side.close()
+        sensor_side.close()
+        router.close()
