@@ -20,11 +20,23 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import fleets as fleets_mod
 from bench.benchutil import machine_info
 from bench.tables import earlier_sections, render
 
 REPO = Path(__file__).resolve().parent.parent
-PARTS = ("method", "separation", "maps", "sitl", "live", "mavproxy", "bridge", "recorder", "large")
+PARTS = (
+    "method",
+    "simulate",
+    "separation",
+    "maps",
+    "sitl",
+    "live",
+    "mavproxy",
+    "bridge",
+    "recorder",
+    "large",
+)
 #: Random maps of the default mission (bench.bench_maps): how many, and each dry run's length.
 MAPS = 200
 MAPS_QUICK = 30
@@ -70,6 +82,33 @@ def part_method(tmp: Path, quick: bool) -> dict:
     out = tmp / "method.json"
     run(["-m", "bench.bench_method", "--json", str(out), *(["--quick"] if quick else [])], 3600)
     return json.loads(out.read_text())
+
+
+def part_simulate(tmp: Path, quick: bool) -> list[dict]:
+    """``gcs simulate`` as users run it (separation on, ArduCopter-shaped vehicles): the default
+    mission for 20 s, and (not quick) the 8-layer fleet of 13,125 agents for 1 s."""
+    out = []
+    for layers, duration_s in ((3, 20.0),) + (() if quick else ((8, 1.0),)):
+        fleet = fleets_mod.fleet_with_layers(
+            REPO / "deploy" / "fleet.toml", layers, tmp / f"sim-{layers}.toml"
+        )
+        doc_path = tmp / f"simulate-{layers}.json"
+        started = time.monotonic()
+        cmd = ["-m", "gcs", "simulate", "-q", "--fleet", str(fleet), "--duration-s", str(duration_s)]
+        run([*cmd, "--json", str(doc_path)], 7200)
+        doc = json.loads(doc_path.read_text())
+        flight = doc["flight"]
+        out.append(
+            {
+                "layers": layers,
+                "agents": len(doc["agents"]),
+                "duration_s": duration_s,
+                "real_time_factor": flight["real_time_factor"],
+                "flight_wall_s": flight.get("wall_s"),
+                "command_wall_s": round(time.monotonic() - started, 2),
+            }
+        )
+    return out
 
 
 def part_separation(tmp: Path, quick: bool) -> dict:

@@ -153,6 +153,19 @@ def md_live(doc: dict) -> list[str]:
     return lines
 
 
+def md_simulate(doc: list) -> list[str]:
+    lines = [
+        "| agents | simulated s | real-time factor | flight computed in | whole command |",
+        "|---|---|---|---|---|",
+    ]
+    for r in doc:
+        lines.append(
+            f"| {r['agents']:,} | {r['duration_s']:g} | {_v(r['real_time_factor'])}× | "
+            f"{_v(r['flight_wall_s'])} s | {_v(r['command_wall_s'])} s |"
+        )
+    return lines
+
+
 def md_mavproxy(doc: dict) -> list[str]:
     from bench.bench_mavproxy import report
 
@@ -299,12 +312,23 @@ def render(
             "Random maps: the plan and the separation on maps nobody planned for (`bench.bench_maps`)",
             md_maps,
         ),
+        ("simulate", "`gcs simulate` as users run it (separation on)", md_simulate),
         ("sitl", "sitl: vehicles per core (`bench.bench_sitl`)", md_sitl),
         ("live", "The live fleet, real time (`bench.bench_live --layers ...`)", md_live),
         ("mavproxy", "The gcs against MAVProxy on the same vehicles (`bench.bench_mavproxy`)", md_mavproxy),
         ("bridge", "A bridge process: start-up and memory (`bench.bench_bridge`)", md_bridge),
         ("recorder", "The flight recorder (`bench.bench_recorder --layers ...`)", md_recorder),
         ("large", "Large live fleets, slower than real time (`gcs up --speedup`)", md_large),
+    ]
+    from bench.goals import md_goals
+
+    out += [
+        "## Issue 18: every figure against its goal",
+        "",
+        '(from the parts of this run; "–": its part did not run. The sections below give each in full.)',
+        "",
+        *md_goals(results),
+        "",
     ]
     written, before = earlier
     for key, title, fn in sections:
