@@ -31,7 +31,7 @@ from pathlib import Path
 
 import psutil
 
-from bench.benchutil import machine_info, progress
+from bench.benchutil import machine_info, progress, stop_process
 
 REPO = Path(__file__).resolve().parent.parent
 #: The issue's goals for one bridge process.
@@ -119,13 +119,7 @@ def one_process(fleet: Path, count: int, solver: str) -> dict:
         rss_mb = psutil.Process(proc.pid).memory_info().rss / 2**20 if proc.poll() is None else None
         mapped = sorted(_mapped(proc.pid))
     finally:
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait(10)
+        stop_process(proc)
     if ready is None or mission is None:
         tail = "".join(line for _, line in lines.lines[-20:])
         raise SystemExit(f"bench: the bridge process did not get ready or take its mission:\n{tail}")

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import psutil
 
-from bench.benchutil import progress
+from bench.benchutil import progress, stop_process
 from fleet import keys
 from fleet.fleetfile import load
 from fleet.fleetmodel import Fleet
@@ -207,13 +207,8 @@ def run(args: argparse.Namespace, work: Path) -> dict:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not leave children running
         if session is not None:
             session.close()
-        if mavproxy is not None and mavproxy.poll() is None:
-            os.kill(mavproxy.pid, signal.SIGTERM)
-            try:
-                mavproxy.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(mavproxy.pid, signal.SIGKILL)
-                mavproxy.wait(10)
+        if mavproxy is not None:
+            stop_process(mavproxy)
         kids.stop(timeout_s=15.0)
     wall = t1 - t0
     mav = tlog_counts(work / "mavproxy" / "mav.tlog", t0, t1)

@@ -290,3 +290,14 @@ def _name(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode()
     return raw.split("\x00")[0]
+
+
+#: A 3-D mission: a 20 m cube, one follower layer (tetrahedral zones).
+CUBE_FLEET = """
+[fleet]
+name = "cube"
+[mission]
+boundary = [[-10,-10,0],[10,-10,0],[10,10,0],[-10,10,0],[-10,-10,20],[10,-10,20],[10,10,20],[-10,10,20]]
+core = [0, 0, 10]
+layers = 1
+"""

@@ -11,6 +11,7 @@ import jsonschema
 import msgspec
 import numpy as np
 import pytest
+from support import CUBE_FLEET
 
 from fleet import documents, flightdocuments
 from fleet.documentschemas import DOCUMENT_SCHEMAS, document_schema, schema_file_name, write_schemas
@@ -255,22 +256,12 @@ def test_the_schemas_are_written_as_files(tmp_path: Path) -> None:
         assert schema["title"] == name and schema["properties"]["format"] == {"enum": [name]}
 
 
-CUBE = """
-[fleet]
-name = "cube"
-[mission]
-boundary = [[-10,-10,0],[10,-10,0],[10,10,0],[-10,10,0],[-10,-10,20],[10,-10,20],[10,10,20],[-10,10,20]]
-core = [0, 0, 10]
-layers = 1
-"""
-
-
 def test_a_3d_mission_s_plan_says_it_is_algorithm_1_s_own(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
     """Its leaders stand above one another (0 m apart horizontally): the plan names two distinct
     agents for its closest pair, and says that 3-D followers are not placed clear of others."""
-    (tmp_path / "cube.toml").write_text(CUBE)
+    (tmp_path / "cube.toml").write_text(CUBE_FLEET)
     out = tmp_path / "plan.json"
     assert cli.main(["plan", "--fleet", str(tmp_path / "cube.toml"), "--json", str(out)]) == 0
     doc = msgspec.json.decode(out.read_bytes(), type=documents.PlanDocument)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import CUBE_FLEET
 
 from covernet.errors import CovernetError
 from fleet.errors import FleetError, FleetFileError
@@ -183,15 +184,7 @@ def test_large_fleet_maps_system_ids_below_255(tmp_path: Path) -> None:
 
 
 def test_polyhedron_mission(tmp_path: Path) -> None:
-    text = """
-[fleet]
-name = "cube"
-[mission]
-boundary = [[-10,-10,0],[10,-10,0],[10,10,0],[-10,10,0],[-10,-10,20],[10,-10,20],[10,10,20],[-10,10,20]]
-core = [0, 0, 10]
-layers = 1
-"""
-    fleet = load(write(tmp_path, text))
+    fleet = load(write(tmp_path, CUBE_FLEET))
     assert fleet.mission.dim == 3
     assert fleet.network.in_neighbours.shape == (12, 4)  # 12 boundary triangles, tetrahedral zones
     pos = fleet.targets().positions

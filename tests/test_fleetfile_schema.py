@@ -18,7 +18,7 @@ import msgspec
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from support import REPO, write_fleet
+from support import CUBE_FLEET, REPO, write_fleet
 
 from covernet.separation import SeparationParams
 from fleet.errors import FleetFileError
@@ -64,16 +64,7 @@ altitude_m = -3.5
 router = "udp/[::1]:7447"
 """
 
-CUBE = """
-[fleet]
-name = "cube"
-[mission]
-boundary = [[-10,-10,0],[10,-10,0],[10,10,0],[-10,10,0],[-10,-10,20],[10,-10,20],[10,10,20],[-10,10,20]]
-core = [0, 0, 10]
-layers = 1
-[mission.leaders]
-pole = -2.0
-"""
+CUBE = CUBE_FLEET + "[mission.leaders]\npole = -2.0\n"
 
 
 def _shipped_and_written(tmp: Path) -> dict[str, str]:
