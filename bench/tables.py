@@ -119,15 +119,34 @@ def md_maps(doc: dict) -> list[str]:
 
 
 def md_sitl(doc: dict) -> list[str]:
-    lines = [
-        "| vehicles | flat out (× real time) | vehicles per core at real time | CPU per vehicle | LOCAL_POSITION_NED rate | missed |",
-        "|---|---|---|---|---|---|",
-    ]
-    for s in doc.get("sizes", []):
-        lines.append(
-            f"| {s['vehicles']:,} | {_v(s['real_time_factor_flat_out'])} | {_v(s['vehicles_per_core_real_time'], '{:.0f}')} | "
-            f"{_v(s['cpu_per_vehicle_pct'])} % | {_v(s['lpn_rate_hz'])} Hz | {_v(s['lpn_missed_pct'])} % |"
+    sizes = doc.get("sizes", [])
+    # runs from before the limit was measured have no limit columns
+    limit = any("limit_vehicles_per_core" in s for s in sizes)
+    head = "| vehicles | flat out (× real time) | vehicles per core at real time |"
+    if limit:
+        head += " limit (vehicles per core, same run) | sitl / limit |"
+    head += " CPU per vehicle | LOCAL_POSITION_NED rate | missed |"
+    if limit:
+        head += " targets | flying | client CPU |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for s in sizes:
+        row = f"| {s['vehicles']:,} | {_v(s['real_time_factor_flat_out'])} | {_v(s['vehicles_per_core_real_time'], '{:.0f}')} |"
+        if limit:
+            row += f" {_v(s.get('limit_vehicles_per_core'), '{:.0f}')} | {_v(s.get('ratio_to_limit'))} × |"
+        row += (
+            f" {_v(s['cpu_per_vehicle_pct'])} % | {_v(s['lpn_rate_hz'])} Hz | {_v(s['lpn_missed_pct'])} % |"
         )
+        if limit:
+            row += (
+                f" {_v(s.get('targets_hz'))} Hz | {_v(s.get('flying'))} | {_v(s.get('client_cpu_pct'))} % |"
+            )
+        lines.append(row)
+    if limit:
+        lines += [
+            "",
+            "sitl / limit: the sitl's CPU per simulated vehicle-second over the limit's (a bare "
+            "pymavlink-and-UDP loop with the sitl's vectorized physics, measured in the same run).",
+        ]
     lat = doc.get("latency") or {}
     if lat:
         lines += [
