@@ -259,7 +259,7 @@ class Autopilot:
         if not parts:
             return "neither position nor velocity given"
         for v in parts:
-            if not np.isfinite(v).all() or np.abs(v).max() > MAX_TARGET_M:
+            if not all(math.isfinite(x) and abs(x) <= MAX_TARGET_M for x in np.asarray(v).tolist()):
                 return "target not finite or out of range"
         for v in (yaw_rad, yaw_rate_rad_s):
             if v is not None and not math.isfinite(v):

@@ -167,8 +167,9 @@ class Dispatcher:
         if not why and not (use_pos or use_vel):
             why = "only position and velocity targets are supported"
         if not why:
-            pos = frames.ned_to_map(np.array([msg.x, msg.y, msg.z], dtype=float)) if use_pos else None
-            vel = frames.ned_to_map(np.array([msg.vx, msg.vy, msg.vz], dtype=float)) if use_vel else None
+            # plain floats, then one array: a 3-vector's numpy calls cost more than the message
+            pos = np.array(frames.ned_to_map_xyz(msg.x, msg.y, msg.z)) if use_pos else None
+            vel = np.array(frames.ned_to_map_xyz(msg.vx, msg.vy, msg.vz)) if use_vel else None
             if pos is not None and msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
                 pos = pos + self.sim.dynamics.pos_m[v]
             yaw = (
