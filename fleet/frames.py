@@ -77,6 +77,22 @@ def yaw_ned_to_map(yaw_ned_rad: np.ndarray) -> np.ndarray:
     return _wrap(math.pi / 2 - np.asarray(yaw_ned_rad, dtype=float))
 
 
+def yaw_map_to_ned_float(yaw_map_rad: float) -> float:
+    """:func:`yaw_map_to_ned` of one plain float (the same value, without numpy's 0-d calls)."""
+    return _mirror_yaw_float(yaw_map_rad)
+
+
+def yaw_ned_to_map_float(yaw_ned_rad: float) -> float:
+    """:func:`yaw_ned_to_map` of one plain float (the same value, without numpy's 0-d calls)."""
+    return _mirror_yaw_float(yaw_ned_rad)
+
+
+def _mirror_yaw_float(yaw_rad: float) -> float:
+    """pi/2 - yaw, wrapped as :func:`_wrap` does (the map-to-NED turn is its own inverse)."""
+    angle = math.pi / 2 - float(yaw_rad)
+    return -((-angle + math.pi) % (2 * math.pi) - math.pi)
+
+
 def _wrap(angle: np.ndarray) -> np.ndarray:
     return -((-angle + math.pi) % (2 * math.pi) - math.pi)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import struct
 import time
 from dataclasses import dataclass, field
 
@@ -23,6 +24,9 @@ SIGNING_EPOCH_UNIX_S = 1420070400
 MAX_SIGNING_STREAMS = 1024
 #: A new stream's first timestamp may lag the receiver's clock by this much (MAVLink's rule).
 NEW_STREAM_LAG = 6000 * 1000
+#: fastcrc's CRC-16/MCRF4XX as pymavlink itself uses it; without it no datagram takes the fast path
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+_HEADER = struct.Struct("<BBBBBBBHB")
 
 
 def signing_timestamp(now_unix_s: float | None = None) -> int:
@@ -80,6 +84,79 @@ class _Codec(mavlink2.MAVLink):
             del streams[next(iter(streams))]
         signing.timestamp = max(signing.timestamp, timestamp)
         return True
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """How one message type's payload unpacks (a type without arrays; see :func:`_layout`)."""
+
+    cls: type
+    fieldnames: tuple[str, ...]
+    crc_extra: bytes
+    unpacker: object
+    size: int
+    orders: tuple[int, ...]
+    has_text: bool
+
+
+_LAYOUTS: dict[int, _Layout | None] = {}
+
+
+def _layout(msg_id: int) -> _Layout | None:
+    """The layout of a message id, or None when pymavlink's own decode must do it (unknown
+    ids, and types with arrays, whose fields pymavlink regroups)."""
+    if msg_id not in _LAYOUTS:
+        cls = mavlink2.mavlink_map.get(msg_id)
+        if cls is None or sum(cls.lengths) != len(cls.lengths):
+            _LAYOUTS[msg_id] = None
+        else:
+            _LAYOUTS[msg_id] = _Layout(
+                cls=cls,
+                fieldnames=tuple(cls.ordered_fieldnames),
+                crc_extra=bytes((cls.crc_extra,)),
+                unpacker=cls.unpacker,
+                size=cls.unpacker.size,
+                orders=tuple(cls.orders),
+                has_text="s" in cls.unpacker.format,
+            )
+    return _LAYOUTS[msg_id]
+
+
+def _decode_one(datagram: bytes):
+    """The one unsigned MAVLink 2 message that fills ``datagram`` exactly, decoded as pymavlink's
+    ``decode`` does, or None for anything else (which then takes pymavlink's parser: the
+    common case costs a third of it, and everything else is handled exactly as before)."""
+    if len(datagram) < 12 or datagram[0] != 0xFD or datagram[2] != 0 or _MCRF4XX is None:
+        return None
+    n = datagram[1]
+    if len(datagram) != n + 12:
+        return None
+    msg_id = datagram[7] | datagram[8] << 8 | datagram[9] << 16
+    layout = _LAYOUTS[msg_id] if msg_id in _LAYOUTS else _layout(msg_id)
+    if layout is None:
+        return None
+    crc = datagram[-2] | datagram[-1] << 8
+    if _MCRF4XX(datagram[1:-2] + layout.crc_extra, 0xFFFF) != crc:
+        return None
+    payload = datagram[10:-2]
+    if n < layout.size:
+        payload += bytes(layout.size - n)  # MAVLink 2 trims trailing zeros
+    elif n > layout.size:
+        payload = payload[: layout.size]
+    try:
+        t = layout.unpacker.unpack(payload)
+        fields = [t[i] for i in layout.orders]
+        if layout.has_text:
+            fields = [f.rstrip(b"\x00") if isinstance(f, bytes) else f for f in fields]
+        msg = layout.cls(*fields)
+    except Exception:
+        return None
+    msg._signed = False
+    msg._msgbuf = bytearray(datagram)
+    msg._payload = msg._msgbuf[6:-2]
+    msg._crc = crc
+    msg._header = mavlink2.MAVLink_header(msg_id, 0, datagram[3], n, datagram[4], datagram[5], datagram[6])
+    return msg
 
 
 class _Sink:
@@ -158,6 +235,13 @@ class MavLink:
             ):
                 self.stats.skipped += 1
                 return []
+        if not stream and self.mav.signing.secret_key is None:
+            msg = _decode_one(datagram)
+            if msg is not None:
+                self.stats.messages += 1
+                kind = msg.get_type()
+                self.stats.by_type[kind] = self.stats.by_type.get(kind, 0) + 1
+                return [msg]
         out = []
         try:
             msgs = self._rx.parse_buffer(datagram) or []
@@ -198,6 +282,35 @@ class MavLink:
         if signing.sign_outgoing:
             # the timestamp follows the wall clock (mavlink.io), never behind what was sent
             signing.timestamp = max(signing.timestamp, signing_timestamp())
+        else:
+            packet = self._pack_unsigned(msg)
+            if packet is not None:
+                return packet
         # send() packs, advances the sequence and counts; the sink hands the bytes back
         self.mav.send(msg)
         return self._sink.take()
+
+    def _pack_unsigned(self, msg) -> bytes | None:
+        """``mav.send(msg)`` of an unsigned link, the same bytes and the same state for a third
+        of its cost; None for a type whose payload pymavlink must pack itself (arrays, text)."""
+        msg_id = getattr(type(msg), "id", None)
+        layout = None if msg_id is None or _MCRF4XX is None else _layout(msg_id)
+        if layout is None or layout.has_text or type(msg) is not layout.cls:
+            return None
+        mav = self.mav
+        full = layout.unpacker.pack(*[getattr(msg, name) for name in layout.fieldnames])
+        payload = full.rstrip(b"\x00") or full[:1]  # MAVLink 2 trims trailing zeros
+        seq, n = mav.seq, len(payload)
+        head = _HEADER.pack(
+            0xFD, n, 0, 0, seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16
+        )
+        crc = _MCRF4XX(head[1:] + payload + layout.crc_extra, 0xFFFF)
+        packet = head + payload + crc.to_bytes(2, "little")
+        msg._payload = payload
+        msg._header = mavlink2.MAVLink_header(msg_id, 0, 0, n, seq, mav.srcSystem, mav.srcComponent)
+        msg._msgbuf = bytearray(packet)
+        msg._crc = crc
+        mav.seq = (seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(packet)
+        return packet

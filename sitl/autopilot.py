@@ -10,6 +10,7 @@ in the map frame (x east, y north, z up, metres, home at the origin); no I/O hap
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -20,17 +21,18 @@ from sitl.answers import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, Answer
 from sitl.geofence import breaches, fence_on, inside_fence
 from sitl.params import ParamTable
 
+# plain ints: numpy compares an array or its scalar with an IntEnum 50x slower (12 us a time)
 STABILIZE, ALT_HOLD, AUTO, GUIDED = (
-    CopterMode.STABILIZE,
-    CopterMode.ALT_HOLD,
-    CopterMode.AUTO,
-    CopterMode.GUIDED,
+    int(CopterMode.STABILIZE),
+    int(CopterMode.ALT_HOLD),
+    int(CopterMode.AUTO),
+    int(CopterMode.GUIDED),
 )
-LOITER, RTL, LAND, BRAKE = CopterMode.LOITER, CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE
+LOITER, RTL, LAND, BRAKE = (int(CopterMode[m]) for m in ("LOITER", "RTL", "LAND", "BRAKE"))
 
 #: The modes the sitl flies (AUTO is known, for refusing to arm in it, but not flown).
 SUPPORTED = (STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, BRAKE)
-MODE_NAMES = {m: m.name for m in SUPPORTED}
+MODE_NAMES = {m: CopterMode(m).name for m in SUPPORTED}
 SUPPORTED_MODES = frozenset(MODE_NAMES)
 #: ArduCopter refuses to arm in these (MAVSDK and MAVProxy were seen to rely on it).
 NO_ARM_MODES = frozenset({LAND, RTL, AUTO, BRAKE})
@@ -239,12 +241,13 @@ class Autopilot:
     def guided_target(
         self,
         vehicle: int,
-        pos_m: np.ndarray | None,
-        vel_m_s: np.ndarray | None,
+        pos_m: Sequence[float] | None,
+        vel_m_s: Sequence[float] | None,
         yaw_rad: float | None,
         yaw_rate_rad_s: float | None,
     ) -> str:
-        """A SET_POSITION_TARGET_LOCAL_NED, already in the map frame.
+        """A SET_POSITION_TARGET_LOCAL_NED, already in the map frame (``pos_m``, ``vel_m_s``: 3
+        floats each, or None).
 
         Returns:
             Empty when taken, else why it was refused (not in GUIDED, not armed, not finite,
@@ -255,17 +258,19 @@ class Autopilot:
             return "not in GUIDED"
         if not self.armed[vehicle]:
             return "not armed"
-        parts = [v for v in (pos_m, vel_m_s) if v is not None]
-        if not parts:
+        if pos_m is None and vel_m_s is None:
             return "neither position nor velocity given"
-        for v in parts:
-            if not all(math.isfinite(x) and abs(x) <= MAX_TARGET_M for x in np.asarray(v).tolist()):
+        # plain floats: a message's few numbers cost less than their numpy calls
+        pos_m = None if pos_m is None else [float(c) for c in pos_m]
+        vel_m_s = None if vel_m_s is None else [float(c) for c in vel_m_s]
+        for v in (pos_m, vel_m_s):
+            if v is not None and not all(math.isfinite(x) and abs(x) <= MAX_TARGET_M for x in v):
                 return "target not finite or out of range"
         for v in (yaw_rad, yaw_rate_rad_s):
             if v is not None and not math.isfinite(v):
                 return "yaw not finite"
         if pos_m is not None:
-            pos_m = inside_fence(self.params, vehicle, np.asarray(pos_m, dtype=float))
+            pos_m = inside_fence(self.params, vehicle, pos_m)
         self.taking_off[vehicle] = False
         previous = int(self.target_kind[vehicle])
         if pos_m is not None and vel_m_s is not None:

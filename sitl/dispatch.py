@@ -167,15 +167,13 @@ class Dispatcher:
         if not why and not (use_pos or use_vel):
             why = "only position and velocity targets are supported"
         if not why:
-            # plain floats, then one array: a 3-vector's numpy calls cost more than the message
-            pos = np.array(frames.ned_to_map_xyz(msg.x, msg.y, msg.z)) if use_pos else None
-            vel = np.array(frames.ned_to_map_xyz(msg.vx, msg.vy, msg.vz)) if use_vel else None
+            # plain floats: a 3-vector's numpy calls cost more than the message
+            pos = frames.ned_to_map_xyz(msg.x, msg.y, msg.z) if use_pos else None
+            vel = frames.ned_to_map_xyz(msg.vx, msg.vy, msg.vz) if use_vel else None
             if pos is not None and msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
-                pos = pos + self.sim.dynamics.pos_m[v]
+                pos = tuple(a + b for a, b in zip(pos, self.sim.dynamics.pos_m[v].tolist(), strict=True))
             yaw = (
-                None
-                if mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-                else float(frames.yaw_ned_to_map(msg.yaw))
+                None if mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE else frames.yaw_ned_to_map_float(msg.yaw)
             )
             if yaw is not None and not math.isfinite(msg.yaw):
                 yaw = math.nan

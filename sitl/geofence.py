@@ -18,18 +18,24 @@ def fence_on(params: ParamTable, vehicle: int, bit: int) -> bool:
     return p.value(vehicle, "FENCE_ENABLE") != 0 and (int(p.value(vehicle, "FENCE_TYPE")) & bit) != 0
 
 
-def inside_fence(params: ParamTable, vehicle: int, pos: np.ndarray) -> np.ndarray:
-    """The ``(3,)`` position ``pos`` pulled FENCE_MARGIN inside the vehicle's enabled fences."""
-    margin = params.value(vehicle, "FENCE_MARGIN")
-    out = pos.copy()
-    if fence_on(params, vehicle, 1):
-        out[2] = min(out[2], params.value(vehicle, "FENCE_ALT_MAX") - margin)
-    if fence_on(params, vehicle, 2):
-        limit = params.value(vehicle, "FENCE_RADIUS") - margin
-        dist = math.hypot(out[0], out[1])
+def inside_fence(params: ParamTable, vehicle: int, pos) -> tuple[float, float, float]:
+    """The position ``pos`` (3 floats, map frame, m) pulled FENCE_MARGIN inside the vehicle's
+    enabled fences, as plain floats (one target message at a time)."""
+    x, y, z = (float(c) for c in pos)
+    values = params.values
+    if values["FENCE_ENABLE"][vehicle] == 0:
+        return x, y, z
+    fence_type = int(values["FENCE_TYPE"][vehicle])
+    margin = float(values["FENCE_MARGIN"][vehicle])
+    if fence_type & 1:
+        z = min(z, float(values["FENCE_ALT_MAX"][vehicle]) - margin)
+    if fence_type & 2:
+        limit = float(values["FENCE_RADIUS"][vehicle]) - margin
+        dist = math.hypot(x, y)
         if dist > limit:
-            out[:2] *= limit / dist
-    return out
+            scale = limit / dist
+            x, y = x * scale, y * scale
+    return x, y, z
 
 
 def breaches(params: ParamTable, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -223,7 +223,9 @@ class VehicleMessages:
         vel = self.sim.dynamics.vel_m_s[v]
         speed = float(math.hypot(vel[0], vel[1]))
         yaw = self.view()["att"][v][2]
-        throttle = int(np.clip(self.sim.dynamics.thrust_n[v] / self.sim.airframe.max_thrust_n * 100, 0, 100))
+        throttle = int(
+            min(max(float(self.sim.dynamics.thrust_n[v]) / self.sim.airframe.max_thrust_n * 100, 0.0), 100.0)
+        )
         alt = float(self.sim.home.altitude_m + self.sim.dynamics.pos_m[v, 2])
         return M.MAVLink_vfr_hud_message(
             speed, speed, int(math.degrees(yaw) % 360), throttle, alt, float(vel[2])
@@ -236,9 +238,9 @@ class VehicleMessages:
             return None
         # the target as received (what the vehicle is flying to), not the shaped carrot
         streaming = ap.target_kind[v] != TARGET_NONE and not ap.failsafe[v] & FS_GUIDED_TIMEOUT
-        pos = frames.map_to_ned(ap.target_pos[v] if streaming else ap.setpoint[v])
-        vel = frames.map_to_ned(ap.target_vel[v] if streaming else ap.setpoint_vel[v])
-        yaw = float(frames.yaw_map_to_ned(ap.yaw_setpoint[v]))
+        pos = frames.map_to_ned_xyz(*(ap.target_pos[v] if streaming else ap.setpoint[v]).tolist())
+        vel = frames.map_to_ned_xyz(*(ap.target_vel[v] if streaming else ap.setpoint_vel[v]).tolist())
+        yaw = frames.yaw_map_to_ned_float(float(ap.yaw_setpoint[v]))
         mask = (
             M.POSITION_TARGET_TYPEMASK_AX_IGNORE
             | M.POSITION_TARGET_TYPEMASK_AY_IGNORE
@@ -249,8 +251,8 @@ class VehicleMessages:
             self.sim.time_boot_ms,
             M.MAV_FRAME_LOCAL_NED,
             mask,
-            *(float(c) for c in pos),
-            *(float(c) for c in vel),
+            *pos,
+            *vel,
             0.0,
             0.0,
             0.0,

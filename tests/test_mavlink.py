@@ -7,8 +7,12 @@ import secrets
 import struct
 import time
 
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+import fleet.mavlink
 from fleet.mavlink import MAX_SIGNING_STREAMS, MavLink, signing_timestamp
 
 M = mavlink2
@@ -124,3 +128,107 @@ def test_the_signing_timestamp_follows_the_wall_clock() -> None:
     assert stamps[0] >= before + 5_000
     assert all(b > a for a, b in itertools.pairwise(stamps))
     assert abs(stamps[-1] - signing_timestamp()) < 100_000
+
+
+def _frame(msg_id: int, payload: bytes, seq: int, sysid: int, compid: int, compat: int) -> bytes:
+    """An unsigned MAVLink 2 frame of ``payload`` (trailing zeros trimmed, as senders do)."""
+    payload = payload.rstrip(b"\x00") or payload[:1]
+    head = bytes((0xFD, len(payload), 0, compat, seq, sysid, compid)) + msg_id.to_bytes(3, "little")
+    crc = mavlink2.x25crc(head[1:] + payload + bytes((mavlink2.mavlink_map[msg_id].crc_extra,))).crc
+    return head + payload + crc.to_bytes(2, "little")
+
+
+def _seen(msgs: list) -> list:
+    """What a caller can read of each message: its type, fields (repr: NaN equals NaN) and header."""
+    return [
+        (
+            m.get_type(),
+            repr([getattr(m, f) for f in m.get_fieldnames()]),
+            (m.get_msgId(), m.get_seq(), m.get_srcSystem(), m.get_srcComponent(), m.get_signed()),
+            (m.get_header().mlen, m.get_header().compat_flags, m.get_header().incompat_flags),
+            bytes(m.get_msgbuf()),
+            bytes(m.get_payload()),
+            m.get_crc(),
+        )
+        for m in msgs
+    ]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    msg_id=st.sampled_from(sorted(mavlink2.mavlink_map)),
+    data=st.data(),
+    header=st.tuples(*(st.integers(0, 255) for _ in range(4))),
+    spoil=st.one_of(st.none(), st.tuples(st.integers(0, 300), st.integers(1, 255))),
+)
+def test_the_fast_decode_reads_every_datagram_as_pymavlinks_parser(
+    msg_id: int, data, header: tuple[int, int, int, int], spoil: tuple[int, int] | None
+) -> None:
+    """Any message type, any payload (NaNs, odd text, trimmed zeros), spoiled or not: a link
+    reads what pymavlink's own parser reads and counts the same."""
+    size = mavlink2.mavlink_map[msg_id].unpacker.size
+    payload = data.draw(st.binary(min_size=size, max_size=size + 8))
+    datagram = bytearray(_frame(msg_id, payload[:size], *header))
+    if spoil is not None and spoil[0] < len(datagram):
+        datagram[spoil[0]] ^= spoil[1]
+    fast = MavLink(1, 1)
+    got = fast.feed(bytes(datagram))
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(fleet.mavlink, "_decode_one", lambda _d: None)
+        slow = MavLink(1, 1)
+        expected = slow.feed(bytes(datagram))
+    assert _seen(got) == _seen(expected)
+    assert fast.stats == slow.stats
+
+
+def test_the_fast_decode_takes_the_common_datagrams() -> None:
+    """The fast path is taken (not only agreed with): a position target decodes without
+    pymavlink's parser, a signed link never uses it."""
+    gcs = MavLink(255, 190)
+    target = M.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0xDF8, 1.0, 2.0, -5.0, 0, 0, 0, 0, 0, 0, 0.5, 0
+    )
+    msg = fleet.mavlink._decode_one(gcs.pack(target))
+    assert msg is not None and (msg.x, msg.y, msg.z, msg.yaw) == (1.0, 2.0, -5.0, 0.5)
+    assert fleet.mavlink._decode_one(gcs.pack(_heartbeat())[:-1]) is None
+    text = gcs.pack(M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, b"Guided setpoints resumed"))
+    param = gcs.pack(M.MAVLink_param_value_message(b"WPNAV_SPEED", 1000.0, M.MAV_PARAM_TYPE_REAL32, 900, 3))
+    for datagram in (text, param):
+        decoded = fleet.mavlink._decode_one(datagram)
+        assert decoded is not None
+        assert _seen([decoded]) == _seen(mavlink2.MAVLink(None).parse_buffer(datagram))
+    assert fleet.mavlink._decode_one(param).param_id == "WPNAV_SPEED"
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    msg_id=st.sampled_from(sorted(mavlink2.mavlink_map)),
+    data=st.data(),
+    ids=st.tuples(st.integers(1, 255), st.integers(0, 255), st.integers(0, 600)),
+)
+def test_packing_gives_pymavlinks_bytes_and_state(msg_id: int, data, ids: tuple[int, int, int]) -> None:
+    """Any message type with any field values (read off a random payload): a link's packet, the
+    message's own record of it and the sender's counters are pymavlink's, sequence wrap included."""
+    size = mavlink2.mavlink_map[msg_id].unpacker.size
+    frame = _frame(msg_id, data.draw(st.binary(min_size=size, max_size=size)), 0, 1, 1, 0)
+    decoded = mavlink2.MAVLink(None).parse_buffer(frame)
+    assert decoded and decoded[0].get_type() != "BAD_DATA"
+    msg = decoded[0]
+    sysid, compid, sent_before = ids
+    ours, theirs = MavLink(sysid, compid), MavLink(sysid, compid)
+    ours.mav.seq = theirs.mav.seq = sent_before % 256
+    packet = ours.pack(msg)
+    seen = (bytes(msg.get_msgbuf()), bytes(msg.get_payload()), msg.get_crc(), vars(msg.get_header()))
+    theirs.mav.send(msg)
+    expected = theirs._sink.take()
+    assert packet == expected
+    assert seen == (bytes(msg.get_msgbuf()), bytes(msg.get_payload()), msg.get_crc(), vars(msg.get_header()))
+    for counter in ("seq", "total_packets_sent", "total_bytes_sent"):
+        assert getattr(ours.mav, counter) == getattr(theirs.mav, counter)
+
+
+def test_packing_takes_the_fast_way_for_telemetry() -> None:
+    lpn = M.MAVLink_local_position_ned_message(1234, 1.0, -2.0, -10.0, 0.5, 0.0, 0.0)
+    link = MavLink(7, 1)
+    assert link._pack_unsigned(lpn) is not None
+    assert link._pack_unsigned(M.MAVLink_statustext_message(6, b"text")) is None  # pymavlink's
