@@ -7,23 +7,34 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.collections import LineCollection, PolyCollection
 
 from covernet.network import ROLE_FOLLOWER, Network
 from covernet.planning import Plan
 from covernet.simulate import Flight
 from covernet.targets import Targets
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 DPI = 130
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend, imported on the first figure: it takes about a
+    second, and most commands draw nothing."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    plt = _pyplot()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
@@ -48,7 +59,9 @@ def map_figure(
         zones_xy: ``(N_F, n+1, 2)`` desired zones; desired_xy ``(N, 2)``;
         tracks_xy: ``(T, N, 2)`` flown positions, or None for a plan.
     """
-    fig, ax = plt.subplots(figsize=(8.0, 7.2))
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    fig, ax = _pyplot().subplots(figsize=(8.0, 7.2))
     ring = np.vstack([boundary_xy, boundary_xy[:1]])
     ax.plot(ring[:, 0], ring[:, 1], color="0.2", lw=1.2, label="leading polygon")
     ax.add_collection(
@@ -99,7 +112,7 @@ def error_figure(
     Args:
         t_s: ``(T,)``; errors_m: ``(T, N)``; layers: ``(N,)`` layer of each agent (0 leaders).
     """
-    fig, ax = plt.subplots(figsize=(8.0, 4.6))
+    fig, ax = _pyplot().subplots(figsize=(8.0, 4.6))
     floor = 1e-6
     for layer in np.unique(layers):
         cols = layers == layer
@@ -132,7 +145,7 @@ def positions_figure(
         agents: agent ids; setpoints: ``(T, N, 3)`` the tracked setpoints ``r_i,d(t)``.
     """
     agents = [a for a in agents if 1 <= a <= positions.shape[1]]
-    fig, axes = plt.subplots(
+    fig, axes = _pyplot().subplots(
         len(agents), 2, figsize=(9.0, 2.2 * max(1, len(agents))), squeeze=False, sharex=True
     )
     for row, agent in enumerate(agents):
@@ -172,8 +185,8 @@ def weights_figure(
     Args:
         t_s: ``(T,)``; weights: ``(T, n+1)``; desired: ``(n+1,)``; neighbours: in-neighbour ids.
     """
-    fig, ax = plt.subplots(figsize=(8.0, 4.2))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = _pyplot().subplots(figsize=(8.0, 4.2))
+    colors = _pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
     for k, j in enumerate(neighbours):
         c = colors[k % len(colors)]
         ax.plot(t_s, weights[:, k], color=c, lw=1.4, label=f"$w_{{{agent},{j}}}(t)$")

@@ -16,7 +16,6 @@ from typing import Any
 
 import msgspec
 import numpy as np
-from scipy.spatial import cKDTree
 
 from covernet import metrics, placement
 from covernet.network import ROLE_FOLLOWER
@@ -166,8 +165,11 @@ def closest_pairs(positions_xy: np.ndarray, below_m: float) -> tuple[float, list
     closer than ``below_m`` (``[a, b, distance]``, closest first)."""
     if len(positions_xy) < 2:
         return float("inf"), [], []
-    pairs = cKDTree(positions_xy).query_pairs(max(below_m, 1e-9), output_type="ndarray")
-    d, idx = cKDTree(positions_xy).query(positions_xy, k=2)
+    from scipy.spatial import cKDTree  # here: the live commands start without scipy
+
+    tree = cKDTree(positions_xy)
+    pairs = tree.query_pairs(max(below_m, 1e-9), output_type="ndarray")
+    d, idx = tree.query(positions_xy, k=2)
     i = int(np.argmin(d[:, 1]))
     # a point's own index may come second among duplicates
     other = int(idx[i, 1]) if idx[i, 1] != i else int(idx[i, 0])
