@@ -202,9 +202,11 @@ def part_recorder(tmp: Path, quick: bool) -> dict:
     return out
 
 
-def part_large(tmp: Path, quick: bool) -> dict:
+def part_large(tmp: Path, quick: bool, layers_wanted: set[int] | None = None) -> dict:
     out: dict = {}
     for layers, speed, name in LARGE[:1] if quick else LARGE:
+        if layers_wanted is not None and layers not in layers_wanted:
+            continue
         fleet = REPO / "deploy" / name
         doc_path, log_path = tmp / f"large-{layers}.json", tmp / f"large-{layers}.mcap"
         cmd = ["-m", "gcs", "up", "--fleet", str(fleet), "--speedup", str(speed), "--until", "converged"]
@@ -279,8 +281,21 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also fly the 5- and 6-layer fleets live, slower than real time (an hour; see BENCHMARKS.md)",
     )
+    ap.add_argument(
+        "--large-layers",
+        default=None,
+        help="with --large, only these follower layers, comma-separated (5: 489 agents, 6: 1,461)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="also keep every result as JSON")
     args = ap.parse_args(argv)
+    large_layers = None
+    if args.large_layers:
+        try:
+            large_layers = {int(x) for x in args.large_layers.split(",") if x}
+        except ValueError:
+            ap.error("--large-layers takes follower layers, comma-separated (5, 6)")
+        if large_layers - {layers for layers, _, _ in LARGE}:
+            ap.error(f"--large-layers takes {', '.join(str(layers) for layers, _, _ in LARGE)}")
     skip = {s for s in args.skip.split(",") if s} | (set() if args.large else {"large"})
     if skip - set(PARTS):
         ap.error(f"--skip takes {', '.join(PARTS)}")
@@ -292,7 +307,10 @@ def main(argv: list[str] | None = None) -> int:
             if part in skip:
                 continue
             started = time.monotonic()
-            results[part] = globals()[f"part_{part}"](Path(tmp), args.quick)
+            if part == "large":
+                results[part] = part_large(Path(tmp), args.quick, large_layers)
+            else:
+                results[part] = globals()[f"part_{part}"](Path(tmp), args.quick)
             durations[part] = time.monotonic() - started
             if args.json:  # what is done survives a run stopped later
                 args.json.write_text(
@@ -302,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         "bench/run"
         + (" --quick" if args.quick else "")
         + (" --large" if args.large else "")
+        + (f" --large-layers {args.large_layers}" if args.large_layers else "")
         + (f" --skip {args.skip}" if args.skip else "")
     )
     args.out.write_text(render(results, info, command, durations, earlier_sections(args.out)))
