@@ -90,7 +90,7 @@ def part_simulate(tmp: Path, quick: bool) -> list[dict]:
     out = []
     for layers, duration_s in ((3, 20.0),) + (() if quick else ((8, 1.0),)):
         fleet = fleets_mod.fleet_with_layers(
-            REPO / "deploy" / "fleet.toml", layers, tmp / f"sim-{layers}.toml"
+            REPO / "deploy" / "fleet.toml", layers, tmp / f"sim-{layers}.toml", 4 if layers > 6 else None
         )
         doc_path = tmp / f"simulate-{layers}.json"
         started = time.monotonic()
