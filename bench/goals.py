@@ -166,7 +166,7 @@ ROWS: list[Row] = [
         ),
     ),
     (
-        f"`gcs simulate`, {HUGE_AGENTS:,} agents",
+        f"`gcs simulate`, {HUGE_AGENTS:,} agents (8 layers on the 6-layer mission's 410 m square)",
         "0.0057× real time",
         "≥ 0.1×",
         lambda r: _fmt(_get(_simulate(r, HUGE_AGENTS), "real_time_factor"), "{:.4f}×"),

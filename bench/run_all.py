@@ -86,11 +86,14 @@ def part_method(tmp: Path, quick: bool) -> dict:
 
 def part_simulate(tmp: Path, quick: bool) -> list[dict]:
     """``gcs simulate`` as users run it (separation on, ArduCopter-shaped vehicles): the default
-    mission for 20 s, and (not quick) the 8-layer fleet of 13,125 agents for 1 s."""
+    mission for 20 s, and (not quick) the 8-layer fleet of 13,125 agents for 1 s, on the 6-layer
+    mission's 410 m square of uniform targets (in the default 100 m square its plan cannot keep
+    the distance, and placing it took over 8 minutes before the dry run began)."""
     out = []
-    for layers, duration_s in ((3, 20.0),) + (() if quick else ((8, 1.0),)):
+    runs = (("fleet.toml", 3, 20.0, None),) + (() if quick else (("large-6-layers.toml", 8, 1.0, 4),))
+    for base, layers, duration_s, port_stride in runs:
         fleet = fleets_mod.fleet_with_layers(
-            REPO / "deploy" / "fleet.toml", layers, tmp / f"sim-{layers}.toml", 4 if layers > 6 else None
+            REPO / "deploy" / base, layers, tmp / f"sim-{layers}.toml", port_stride
         )
         doc_path = tmp / f"simulate-{layers}.json"
         started = time.monotonic()
