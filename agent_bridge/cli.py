@@ -18,6 +18,7 @@ import numpy as np
 
 from agent_bridge.bridge import Bridge
 from agent_bridge.host import BridgeHost
+from fleet.atomicfile import write_atomic
 from fleet.errors import FleetError
 from fleet.ids import parse_ids
 from fleet.mavconn import MavlinkUrlError, parse_url
@@ -231,11 +232,8 @@ def main(argv: list[str] | None = None) -> int:
             host.rejected,
         )
         if args.stats_json is not None:
-            args.stats_json.write_text(
-                json.dumps(
-                    {"bridges": summary, "rejected_payloads": host.rejected, "late_ticks": host.late_ticks}
-                )
-            )
+            stats = {"bridges": summary, "rejected_payloads": host.rejected, "late_ticks": host.late_ticks}
+            write_atomic(args.stats_json, json.dumps(stats).encode())
     return 0
 
 

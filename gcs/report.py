@@ -8,8 +8,6 @@ schemas'); :func:`write_json` writes them.
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,6 +21,7 @@ from covernet.planning import Plan
 from covernet.simulate import Flight
 from covernet.targets import Targets
 from covernet.zones import TargetIndex, planar
+from fleet.atomicfile import write_atomic
 from fleet.codecbase import ENCODER
 from fleet.documents import (
     PLAN_FORMAT,
@@ -474,14 +473,4 @@ def encode_json(doc: Any) -> bytes:
 
 def write_json(doc: Any, path: str | Path) -> None:
     """Write a document (:func:`encode_json`) atomically: a reader never sees half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = encode_json(doc)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, encode_json(doc))

@@ -173,7 +173,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             resources["_coverage_cores"] = round(
                 (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]), 3
             )
-        doc = up_document(gs, resources, wall_s, done_reason, stats_files(work, n))
+        doc = up_document(gs, resources, wall_s, done_reason, stats_files(work))
         if rec is not None:
             rec.flush()
             doc.recorder = RecorderStats(path=str(rec.path), **rec.stats())

@@ -40,21 +40,39 @@ if TYPE_CHECKING:
     from gcs.daemon import GroundStation
 
 
-def stats_files(work: Path, n: int) -> ProcessReports:
+def _stats_file(path: Path) -> dict | None:
+    """A child's ``--stats-json`` document, or None (absent, or not a JSON object: said on stderr,
+    and the summary goes on without it)."""
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        print(f"gcs up: {path.name} left out of the summary: {exc}", file=sys.stderr)
+        return None
+    if not isinstance(doc, dict):
+        print(f"gcs up: {path.name} left out of the summary: not a JSON object", file=sys.stderr)
+        return None
+    return doc
+
+
+def stats_files(work: Path) -> ProcessReports:
     """What the sitl and the bridges reported on exit (their ``--stats-json`` files in ``work``).
 
     Returns:
         ``sitl``: the sitl's own file; ``bridges``: the bridges' figures summed up (setpoint
         rates in Hz, misses in %, latency and reaction in ms, counts). Either is absent
-        (``UNSET``) when nothing reported it.
+        (``UNSET``) when nothing reported it; a file that cannot be read is left out and said.
     """
     out = ProcessReports()
-    sitl = work / "sitl.json"
-    if sitl.is_file():
-        out.sitl = json.loads(sitl.read_text())
+    sitl = _stats_file(work / "sitl.json")
+    if sitl is not None:
+        out.sitl = sitl
     bridges = []
     for path in sorted(work.glob("bridge*.json")):
-        bridges.extend(json.loads(path.read_text())["bridges"])
+        doc = _stats_file(path)
+        if doc is not None and isinstance(doc.get("bridges"), list):
+            bridges.extend(b for b in doc["bridges"] if isinstance(b, dict))
     if bridges:
         lat = np.concatenate(
             [np.asarray(b["latency_ms"], dtype=float) for b in bridges if b["latency_ms"]] or [np.zeros(0)]

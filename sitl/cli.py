@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from covernet.errors import CovernetError
+from fleet.atomicfile import write_atomic
 from fleet.codecs import TIME_SCALE_RANGE
 from fleet.errors import FleetError
 from fleet.fleetfile import load
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             stats["overruns"],
         )
         if args.stats_json is not None:
-            args.stats_json.write_text(json.dumps(stats))
+            write_atomic(args.stats_json, json.dumps(stats).encode())
     return 0
 
 

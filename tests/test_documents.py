@@ -182,7 +182,7 @@ def _up_inputs(tmp_path: Path, with_flight: bool) -> dict:
         "resources": resources,
         "wall_s": 40.0,
         "reason": "converged at 2.50 s",
-        "stats": stats_files(work, fleet.network.n_agents),
+        "stats": stats_files(work),
     }
 
 
@@ -238,13 +238,32 @@ def test_gcs_up_s_summary_is_its_schema_s_document(tmp_path: Path, capsys: pytes
 def test_gcs_up_s_summary_before_coverage_has_an_empty_flight(tmp_path: Path) -> None:
     inputs = _up_inputs(tmp_path, with_flight=False)
     (tmp_path / "work" / "sitl.json").unlink()
-    inputs["stats"] = stats_files(tmp_path / "work", 57)
+    inputs["stats"] = stats_files(tmp_path / "work")
     doc = flight_summary(**inputs)
     data = report.encode_json(doc)
     check_document(data, flightdocuments.UpDocument)
     raw = json.loads(data)
     assert raw["flight"] == {} and "sitl" not in raw["processes"] and "recorder" not in raw
     print_summary(doc)
+
+
+def test_a_child_killed_while_writing_its_stats_costs_only_its_figures(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """A half-written or foreign ``--stats-json`` file is left out and said; the summary of the
+    rest is still written (it was a traceback, and the summary was lost)."""
+    inputs = _up_inputs(tmp_path, with_flight=True)
+    work = tmp_path / "work"
+    whole = json.loads(next(work.glob("bridge*.json")).read_text())
+    (work / "bridges-99.json").write_text(json.dumps(whole)[:40])
+    (work / "bridges-98.json").write_text("[1, 2]")
+    (work / "sitl.json").write_bytes(b"\xff\xfe")
+    inputs["stats"] = stats_files(work)
+    err = capsys.readouterr().err
+    assert "bridges-99.json left out of the summary" in err and "bridges-98.json" in err
+    assert "sitl.json left out of the summary" in err
+    raw = json.loads(report.encode_json(flight_summary(**inputs)))
+    assert raw["processes"]["bridges"]["reported"] == 4 and "sitl" not in raw["processes"]
 
 
 def test_the_schemas_are_written_as_files(tmp_path: Path) -> None:
