@@ -8,7 +8,6 @@ Exit codes: 0 stopped cleanly, 1 failure (no Zenoh router, the vehicle link cann
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import signal
 import sys
@@ -18,10 +17,12 @@ import numpy as np
 
 from agent_bridge.bridge import Bridge
 from agent_bridge.host import BridgeHost
+from fleet import processreports
 from fleet.atomicfile import write_atomic
 from fleet.errors import FleetError
 from fleet.ids import parse_ids
 from fleet.mavconn import MavlinkUrlError, parse_url
+from fleet.processreports import BridgeReport, BridgeReportFile
 from fleet.signing import read_key_file
 from fleet.zsession import ZenohUnavailableError, open_client
 
@@ -32,29 +33,29 @@ def _pct(values: np.ndarray, q: float) -> str:
     return f"{np.percentile(values, q):.2f}" if len(values) else "-"
 
 
-def bridge_summary(b: Bridge) -> dict:
+def bridge_summary(b: Bridge) -> BridgeReport:
     """One bridge's counts and latency percentiles, for --stats-json and the exit log."""
     st = b.policy.stats
     lat = np.asarray(st.latency_ms)
     # due: every tick of the time in coverage at the tick's rate (a starved tick is a miss)
     span = (st.last_due_wall - st.first_due_wall) if st.first_due_wall is not None else 0.0
     due = round(st.ticks_due) + 1 if st.first_due_wall is not None else 0
-    return {
-        "id": b.agent_id,
-        "setpoints": st.setpoints,
-        "due": max(due, st.due),
-        "active_wall_s": round(span, 3),
-        "decisions": st.decisions,
-        "queries": st.queries,
-        "stale_events": st.stale_events,
-        "separation_acts": b.policy.separation_acts,
-        "nearby_stale": b.policy.nearby_stale,
-        "mavlink_rejected": b.link.link.stats.rejected,
-        "latency_ms_p50": float(np.percentile(lat, 50)) if len(lat) else None,
-        "latency_ms_p99": float(np.percentile(lat, 99)) if len(lat) else None,
-        "latency_ms": [round(float(x), 3) for x in lat[-2000:]],
-        "reaction_ms": [round(float(x), 3) for x in st.reaction_ms[-2000:]],
-    }
+    return BridgeReport(
+        id=b.agent_id,
+        setpoints=st.setpoints,
+        due=max(due, st.due),
+        active_wall_s=round(span, 3),
+        decisions=st.decisions,
+        queries=st.queries,
+        stale_events=st.stale_events,
+        separation_acts=b.policy.separation_acts,
+        nearby_stale=b.policy.nearby_stale,
+        mavlink_rejected=b.link.link.stats.rejected,
+        latency_ms_p50=float(np.percentile(lat, 50)) if len(lat) else None,
+        latency_ms_p99=float(np.percentile(lat, 99)) if len(lat) else None,
+        latency_ms=[round(float(x), 3) for x in lat[-2000:]],
+        reaction_ms=[round(float(x), 3) for x in st.reaction_ms[-2000:]],
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         host.close()
         session.close()
         summary = [bridge_summary(b) for b in bridges]
-        sent, due = sum(x["setpoints"] for x in summary), sum(x["due"] for x in summary)
+        sent, due = sum(x.setpoints for x in summary), sum(x.due for x in summary)
         lat = (
             np.concatenate([np.asarray(b.policy.stats.latency_ms) for b in bridges])
             if bridges
@@ -226,14 +227,16 @@ def main(argv: list[str] | None = None) -> int:
             max(0, due - sent),
             _pct(lat, 50),
             _pct(lat, 99),
-            sum(x["decisions"] for x in summary),
-            sum(x["queries"] for x in summary),
-            sum(x["stale_events"] for x in summary),
+            sum(x.decisions for x in summary),
+            sum(x.queries for x in summary),
+            sum(x.stale_events for x in summary),
             host.rejected,
         )
         if args.stats_json is not None:
-            stats = {"bridges": summary, "rejected_payloads": host.rejected, "late_ticks": host.late_ticks}
-            write_atomic(args.stats_json, json.dumps(stats).encode())
+            stats = BridgeReportFile(
+                bridges=summary, rejected_payloads=host.rejected, late_ticks=host.late_ticks
+            )
+            write_atomic(args.stats_json, processreports.encode(stats))
     return 0
 
 

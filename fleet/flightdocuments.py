@@ -23,6 +23,7 @@ from fleet.documents import (
     PlanAgent,
     PlanSection,
 )
+from fleet.processreports import SitlReport
 from fleet.states import MissionPhase
 
 __all__ = [
@@ -147,7 +148,7 @@ class ProcessReports(msgspec.Struct, kw_only=True):
     """What the sitl (its own ``--stats-json`` file) and the bridges reported on exit; either is
     absent when nothing reported it."""
 
-    sitl: dict[str, Any] | UnsetType = UNSET
+    sitl: SitlReport | UnsetType = UNSET
     bridges: BridgeTotals | UnsetType = UNSET
 
 

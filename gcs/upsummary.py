@@ -5,7 +5,6 @@ its text on stderr.
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,6 +16,7 @@ from msgspec import UNSET
 
 from covernet.planning import Plan
 from covernet.targets import Targets
+from fleet import processreports
 from fleet.codecbase import to_builtins
 from fleet.documents import Approach
 from fleet.fleetfile import Fleet
@@ -40,20 +40,16 @@ if TYPE_CHECKING:
     from gcs.daemon import GroundStation
 
 
-def _stats_file(path: Path) -> dict | None:
-    """A child's ``--stats-json`` document, or None (absent, or not a JSON object: said on stderr,
-    and the summary goes on without it)."""
+def _stats_file(path: Path, decode):
+    """A child's ``--stats-json`` file decoded, or None (absent, or not what it should hold: said
+    on stderr, and the summary goes on without it)."""
     if not path.is_file():
         return None
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return decode(path.read_bytes())
+    except (OSError, msgspec.MsgspecError) as exc:
         print(f"gcs up: {path.name} left out of the summary: {exc}", file=sys.stderr)
         return None
-    if not isinstance(doc, dict):
-        print(f"gcs up: {path.name} left out of the summary: not a JSON object", file=sys.stderr)
-        return None
-    return doc
 
 
 def stats_files(work: Path) -> ProcessReports:
@@ -65,23 +61,21 @@ def stats_files(work: Path) -> ProcessReports:
         (``UNSET``) when nothing reported it; a file that cannot be read is left out and said.
     """
     out = ProcessReports()
-    sitl = _stats_file(work / "sitl.json")
+    sitl = _stats_file(work / "sitl.json", processreports.decode_sitl)
     if sitl is not None:
         out.sitl = sitl
-    bridges = []
+    bridges: list[processreports.BridgeReport] = []
     for path in sorted(work.glob("bridge*.json")):
-        doc = _stats_file(path)
-        if doc is not None and isinstance(doc.get("bridges"), list):
-            bridges.extend(b for b in doc["bridges"] if isinstance(b, dict))
+        doc = _stats_file(path, processreports.decode_bridges)
+        if doc is not None:
+            bridges.extend(doc.bridges)
     if bridges:
         lat = np.concatenate(
-            [np.asarray(b["latency_ms"], dtype=float) for b in bridges if b["latency_ms"]] or [np.zeros(0)]
+            [np.asarray(b.latency_ms, dtype=float) for b in bridges if b.latency_ms] or [np.zeros(0)]
         )
-        react = np.concatenate(
-            [np.asarray(b.get("reaction_ms", []), dtype=float) for b in bridges] or [np.zeros(0)]
-        )
-        rates = [b["setpoints"] / b["active_wall_s"] for b in bridges if b["active_wall_s"] > 0]
-        sent, due = sum(b["setpoints"] for b in bridges), sum(b["due"] for b in bridges)
+        react = np.concatenate([np.asarray(b.reaction_ms, dtype=float) for b in bridges] or [np.zeros(0)])
+        rates = [b.setpoints / b.active_wall_s for b in bridges if b.active_wall_s > 0]
+        sent, due = sum(b.setpoints for b in bridges), sum(b.due for b in bridges)
         out.bridges = BridgeTotals(
             reported=len(bridges),
             setpoint_rate_hz_min=round(min(rates), 3) if rates else None,
@@ -93,11 +87,11 @@ def stats_files(work: Path) -> ProcessReports:
             latency_ms_p99=round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
             reaction_ms_p50=round(float(np.percentile(react, 50)), 3) if len(react) else None,
             reaction_ms_p99=round(float(np.percentile(react, 99)), 3) if len(react) else None,
-            decisions=sum(b["decisions"] for b in bridges),
-            sensor_queries=sum(b["queries"] for b in bridges),
-            stale_holds=sum(b["stale_events"] for b in bridges),
-            separation_acts=sum(b.get("separation_acts", 0) for b in bridges),
-            nearby_stale=sum(b.get("nearby_stale", 0) for b in bridges),
+            decisions=sum(b.decisions for b in bridges),
+            sensor_queries=sum(b.queries for b in bridges),
+            stale_holds=sum(b.stale_events for b in bridges),
+            separation_acts=sum(b.separation_acts for b in bridges),
+            nearby_stale=sum(b.nearby_stale for b in bridges),
         )
     return out
 
@@ -158,17 +152,17 @@ def flight_summary(
         final = None if np.isnan(p).any() else [round(float(c), 6) for c in p]
         agents.append(UpAgent(**msgspec.structs.asdict(entry), final_position=final))
     coverage_cores = resources.pop("_coverage_cores", None)
-    truth = stats.sitl if stats.sitl is not UNSET else {}
+    truth = stats.sitl if stats.sitl is not UNSET else None
     flight = dict(flight)
-    if flight and truth.get("min_separation_m") is not None:
+    if flight and truth is not None and truth.min_separation_m is not None:
         # the simulation knows the truth: report it, and what the gcs saw next to it
         start = coverage_start_sim_s or 0.0
         flight["min_separation_observed_m"] = flight["min_separation_m"]
         flight["min_separation_observed"] = flight["min_separation"]
-        flight["min_separation_m"] = flight["min_horizontal_separation_m"] = truth["min_separation_m"]
+        flight["min_separation_m"] = flight["min_horizontal_separation_m"] = truth.min_separation_m
         flight["min_separation"] = Approach(
-            t_s=round(truth["min_separation_t_s"] - start, 3),
-            agents=truth["min_separation_agents"],
+            t_s=round((truth.min_separation_t_s or 0.0) - start, 3),
+            agents=truth.min_separation_agents,
             source="sitl: horizontal, airborne vehicles at one altitude, every physics step, whole flight",
         )
     if flight.get("braking") is not None:

@@ -6,12 +6,12 @@ Exit codes: 0 stopped cleanly, 1 failure (a port in use, no Zenoh router), 2 bad
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from pathlib import Path
 
 from covernet.errors import CovernetError
+from fleet import processreports
 from fleet.atomicfile import write_atomic
 from fleet.codecs import TIME_SCALE_RANGE
 from fleet.errors import FleetError
@@ -118,12 +118,12 @@ def main(argv: list[str] | None = None) -> int:
         sitl.close()
         log.info(
             "sitl: stopped after %.1f s of simulated time (%.3gx real time, %d overruns)",
-            stats["sim_time_s"],
-            stats["real_time_factor"],
-            stats["overruns"],
+            stats.sim_time_s,
+            stats.real_time_factor,
+            stats.overruns,
         )
         if args.stats_json is not None:
-            write_atomic(args.stats_json, json.dumps(stats).encode())
+            write_atomic(args.stats_json, processreports.encode(stats))
     return 0
 
 

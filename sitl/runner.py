@@ -13,6 +13,7 @@ from pathlib import Path
 
 from fleet import keys
 from fleet.fleetfile import Fleet
+from fleet.processreports import SitlReport
 from fleet.zsession import ZenohUnavailableError, open_client
 from sitl.server import VehicleServer
 from sitl.simulator import FleetSim
@@ -192,29 +193,32 @@ class Sitl:
             self.overruns,
         )
 
-    def stats(self) -> dict:
+    def stats(self) -> SitlReport:
         """Counters of the run: simulated time, its pace, overruns, what was received and refused."""
         wall = time.monotonic() - self.started_wall if self.started_wall is not None else 0.0
         sim_s = self.sim.time_s - getattr(self, "_sim_at_start", 0.0)
         counters = self.server.counters
-        return {
-            "vehicles": self.sim.n,
-            "sim_time_s": round(self.sim.time_s, 3),
-            "wall_s": round(wall, 3),
-            "real_time_factor": round(sim_s / wall, 4) if wall > 0 else 0.0,
-            "speedup": self.options.speedup,
-            "overruns": self.overruns,
-            **self.watch.report(),
-            "messages": sum(c.messages for c in counters),
-            "setpoints": sum(c.setpoints for c in counters),
-            "commands": sum(c.commands for c in counters),
-            "refused": sum(c.refused for c in counters),
-            "foreign": sum(c.foreign for c in counters),
-            "impaired": sum(c.impaired for c in counters),
-            "dropped": sum(link.stats.rejected for link in self.server.links),
-            "sensor_answers": self.sensor.stats.answered if self.sensor else 0,
-            "sensor_rejected": self.sensor.stats.rejected if self.sensor else 0,
-        }
+        closest = self.watch.report()
+        return SitlReport(
+            vehicles=self.sim.n,
+            sim_time_s=round(self.sim.time_s, 3),
+            wall_s=round(wall, 3),
+            real_time_factor=round(sim_s / wall, 4) if wall > 0 else 0.0,
+            speedup=self.options.speedup,
+            overruns=self.overruns,
+            min_separation_m=closest["min_separation_m"],
+            min_separation_t_s=closest["min_separation_t_s"],
+            min_separation_agents=closest["min_separation_agents"],
+            messages=sum(c.messages for c in counters),
+            setpoints=sum(c.setpoints for c in counters),
+            commands=sum(c.commands for c in counters),
+            refused=sum(c.refused for c in counters),
+            foreign=sum(c.foreign for c in counters),
+            impaired=sum(c.impaired for c in counters),
+            dropped=sum(link.stats.rejected for link in self.server.links),
+            sensor_answers=self.sensor.stats.answered if self.sensor else 0,
+            sensor_rejected=self.sensor.stats.rejected if self.sensor else 0,
+        )
 
     def close(self) -> None:
         self.stop_event.set()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from support import CUBE_FLEET
 
-from fleet import documents, flightdocuments
+from fleet import documents, flightdocuments, processreports
 from fleet.documentschemas import DOCUMENT_SCHEMAS, document_schema, schema_file_name, write_schemas
 from fleet.fleetfile import load
 from gcs import cli, logreview, report
@@ -108,24 +108,24 @@ def test_a_document_off_its_definition_fails_its_schema(written: Path) -> None:
             msgspec.json.decode(json.dumps(broken), type=documents.SimulateDocument)
 
 
-def _bridge_stats(agent: int) -> dict:
-    """One bridge's ``--stats-json`` entry, in agent_bridge.cli.bridge_summary's shape."""
-    return {
-        "id": agent,
-        "setpoints": 380,
-        "due": 400,
-        "active_wall_s": 20.0,
-        "decisions": 390,
-        "queries": 12,
-        "stale_events": 0,
-        "separation_acts": 3,
-        "nearby_stale": 0,
-        "mavlink_rejected": 0,
-        "latency_ms_p50": 10.0,
-        "latency_ms_p99": 40.0,
-        "latency_ms": [8.0, 10.0, 40.0],
-        "reaction_ms": [1.0, 2.0],
-    }
+def _bridge_stats(agent: int) -> processreports.BridgeReport:
+    """One bridge's ``--stats-json`` entry, as agent_bridge.cli.bridge_summary makes it."""
+    return processreports.BridgeReport(
+        id=agent,
+        setpoints=380,
+        due=400,
+        active_wall_s=20.0,
+        decisions=390,
+        queries=12,
+        stale_events=0,
+        separation_acts=3,
+        nearby_stale=0,
+        mavlink_rejected=0,
+        latency_ms_p50=10.0,
+        latency_ms_p99=40.0,
+        latency_ms=[8.0, 10.0, 40.0],
+        reaction_ms=[1.0, 2.0],
+    )
 
 
 def _up_inputs(tmp_path: Path, with_flight: bool) -> dict:
@@ -148,15 +148,31 @@ def _up_inputs(tmp_path: Path, with_flight: bool) -> dict:
     positions[4] = np.nan  # a vehicle the gcs never saw
     work = tmp_path / "work"
     work.mkdir()
-    sitl = {
-        "min_separation_m": 1.66,
-        "min_separation_t_s": 103.25,
-        "min_separation_agents": [9, 18],
-        "real_time_factor": 0.97,
-        "overruns": 2,
-    }
-    (work / "sitl.json").write_text(json.dumps(sitl))
-    (work / "bridges-1-4.json").write_text(json.dumps({"bridges": [_bridge_stats(a) for a in range(1, 5)]}))
+    sitl = processreports.SitlReport(
+        vehicles=57,
+        sim_time_s=140.0,
+        wall_s=144.3,
+        real_time_factor=0.97,
+        speedup=1.0,
+        overruns=2,
+        min_separation_m=1.66,
+        min_separation_t_s=103.25,
+        min_separation_agents=[9, 18],
+        messages=10_000,
+        setpoints=9_000,
+        commands=200,
+        refused=0,
+        foreign=0,
+        impaired=0,
+        dropped=0,
+        sensor_answers=300,
+        sensor_rejected=0,
+    )
+    (work / "sitl.json").write_bytes(processreports.encode(sitl))
+    bridges = processreports.BridgeReportFile(
+        bridges=[_bridge_stats(a) for a in range(1, 5)], rejected_payloads=0, late_ticks=[(1.5, 12.0)]
+    )
+    (work / "bridges-1-4.json").write_bytes(processreports.encode(bridges))
     events = [
         {"t_s": 0.0, "wall": 1.7e9, "kind": "stage", "text": "arm done"},
         {
@@ -256,7 +272,7 @@ def test_a_child_killed_while_writing_its_stats_costs_only_its_figures(
     work = tmp_path / "work"
     whole = json.loads(next(work.glob("bridge*.json")).read_text())
     (work / "bridges-99.json").write_text(json.dumps(whole)[:40])
-    (work / "bridges-98.json").write_text("[1, 2]")
+    (work / "bridges-98.json").write_text('{"bridges": [{"id": 1}]}')  # a field short
     (work / "sitl.json").write_bytes(b"\xff\xfe")
     inputs["stats"] = stats_files(work)
     err = capsys.readouterr().err
