@@ -91,8 +91,10 @@ class Clients:
             self.results.pop((k, command), None)
             self.send(k, M.MAVLink_command_long_message(0, 1, command, 0, *p))
 
-    def request_lpn(self, rate_hz: float) -> None:
-        self.command_all(M.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 1e6 / rate_hz)
+    def request_lpn(self, rate_hz: float) -> list[int]:
+        """LOCAL_POSITION_NED at ``rate_hz`` from every vehicle, asked again until accepted (a
+        request sent while a loaded machine still starts the sitl is lost); those that refused."""
+        return self.command_until_accepted(M.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 1e6 / rate_hz)
 
     def command_until_accepted(self, command: int, *params: float, tries: int = 4) -> list[int]:
         """Send a COMMAND_LONG to every vehicle until accepted; returns those that never did."""
