@@ -22,13 +22,9 @@ from sitl.geofence import breaches, fence_on, inside_fence
 from sitl.params import ParamTable
 
 # plain ints: numpy compares an array or its scalar with an IntEnum 50x slower (12 us a time)
-STABILIZE, ALT_HOLD, AUTO, GUIDED = (
-    int(CopterMode.STABILIZE),
-    int(CopterMode.ALT_HOLD),
-    int(CopterMode.AUTO),
-    int(CopterMode.GUIDED),
+STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = (
+    int(CopterMode[m]) for m in ("STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE")
 )
-LOITER, RTL, LAND, BRAKE = (int(CopterMode[m]) for m in ("LOITER", "RTL", "LAND", "BRAKE"))
 
 #: The modes the sitl flies (AUTO is known, for refusing to arm in it, but not flown).
 SUPPORTED = (STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, BRAKE)
