@@ -165,20 +165,37 @@ def test_proximity_readings_while_someone_is_near_then_one_empty_reading() -> No
         airborne = np.ones(3, dtype=bool)
         near = np.array([[0.0, 0, 10], [3.0, 0, 10], [50.0, 0, 10]])
         apart = np.array([[0.0, 0, 10], [20.0, 0, 10], [50.0, 0, 10]])
-        # agent 3 flying at 10 m/s towards the others: 50 m is within its stopping rooms
         fast = np.array([[0.0, 0, 0], [0.0, 0, 0], [-10.0, 0, 0]])
-        assert service.publish(1.0, near, vel, airborne) == 2  # agents 1 and 2 see each other
-        assert service.publish(1.05, apart, vel, airborne) == 0
-        assert service.publish(1.10, apart, vel, airborne) == 0
-        assert service.publish(1.15, apart, fast, airborne) == 3  # 1 sees 3 (50 m), 2 sees 3 (30 m)
+
+        def heard(position: np.ndarray, velocity: np.ndarray, start_s: float, reporting: int) -> list[Nearby]:
+            """Readings 50 ms apart in simulated time, as the sitl sends them, until agent 2 hears
+            one (a reading may be dropped under congestion by design: the next replaces it)."""
+            before, t = len(got), start_s
+            deadline = time.monotonic() + 5
+            while len(got) == before and time.monotonic() < deadline:
+                assert service.publish(t, position, velocity, airborne) == reporting
+                t = round(t + 0.05, 3)
+                time.sleep(0.05)
+            time.sleep(0.2)
+            return got[before:]
+
+        readings = heard(near, vel, 1.0, 2)  # agents 1 and 2 see each other
+        assert readings and all(np.allclose(r.pos_m, [[0.0, 0, 10]]) for r in readings)
+        assert all(r.ids.tolist() == [1] for r in readings)
+        # nobody near any more: one empty reading, sent so that it arrives, then nothing
+        assert service.publish(2.0, apart, vel, airborne) == 0
         deadline = time.monotonic() + 5
-        while len(got) < 3 and time.monotonic() < deadline:
+        while not (got and got[-1].sim_time_s == 2.0) and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(0.2)
-        assert [r.sim_time_s for r in got] == [1.0, 1.05, 1.15]
-        assert np.allclose(got[0].pos_m, [[0.0, 0, 10]]) and len(got[1].pos_m) == 0
-        assert got[0].ids.tolist() == [1] and got[1].ids.tolist() == []
-        assert got[2].ids.tolist() == [3] and np.allclose(got[2].vel_m_s, [[-10.0, 0, 0]])
+        assert got[-1].sim_time_s == 2.0 and len(got[-1].pos_m) == 0 and got[-1].ids.tolist() == []
+        count = len(got)
+        assert service.publish(2.05, apart, vel, airborne) == 0
+        time.sleep(0.3)
+        assert len(got) == count
+        # agent 3 flying at 10 m/s towards the others: 50 m is within its stopping rooms
+        readings = heard(apart, fast, 3.0, 3)  # 1 sees 3 (50 m), 2 sees 3 (30 m)
+        assert readings and all(r.ids.tolist() == [3] for r in readings)
+        assert all(np.allclose(r.vel_m_s, [[-10.0, 0, 0]]) for r in readings)
         service.close()
     finally:
         sub.undeclare()
