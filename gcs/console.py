@@ -19,6 +19,7 @@ from gcs.recorder import FlightRecorder
 
 if TYPE_CHECKING:
     from gcs.daemon import GroundStation
+    from gcs.liveview import LiveView
 
 # the live commands' logger: their lines say gcs.live whichever module sends them
 log = logging.getLogger("gcs.live")
@@ -90,18 +91,20 @@ def add_record_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def open_recorder(path: Path | None, fleet: Fleet) -> FlightRecorder | None:
-    """The flight recorder of ``--record path`` (None without it), announced on stderr."""
-    if path is None:
+def open_recorder(path: Path | None, fleet: Fleet, live: LiveView | None = None) -> FlightRecorder | None:
+    """The flight recorder of ``--record path`` and the live view (None with neither), the
+    file announced on stderr."""
+    if path is None and live is None:
         return None
-    rec = FlightRecorder(path, fleet, source="live")
-    print(f"gcs: recording the flight to {path}", file=sys.stderr)
+    rec = FlightRecorder(path, fleet, source="live", live=live)
+    if path is not None:
+        print(f"gcs: recording the flight to {path}", file=sys.stderr)
     return rec
 
 
 def close_recorder(rec: FlightRecorder | None) -> None:
     """Close the flight log, if any, and say on stderr what it holds (messages, MB, dropped)."""
-    if rec is not None:
+    if rec is not None and rec.path is not None:
         rec.close()
         st = rec.stats()
         print(

@@ -40,6 +40,7 @@ from gcs.convergence import (  # noqa: F401  (the SETTLE_ figures: importers of 
     FlightRecord,
 )
 from gcs.fleetstatus import fleet_status
+from gcs.liveview import STATUS_TOPIC
 from gcs.mission import mission_for, plan_for
 from gcs.recorder import FlightRecorder
 from gcs.vehicles import VehicleLinks
@@ -50,6 +51,10 @@ log = logging.getLogger(__name__)
 BATCH_S = 0.01
 #: Samples the states' and coverage reports' ring channels keep between two rounds.
 INBOX_RING = 8192
+#: How long an operator command waits for the daemon's loop to carry it out, wall seconds.
+COMMAND_WAIT_S = 5.0
+#: The live view's status channel: at most one document per this many wall seconds.
+STATUS_INTERVAL_S = 1.0
 
 
 class GroundStation:
@@ -105,6 +110,10 @@ class GroundStation:
         self.convergence = Convergence(self.event)
         self.braking_check = BrakingCheck(self.vehicles, time_scale, self.event)
         self._last_snapshot_sim = -math.inf
+        self._last_status_wall = -math.inf
+        self.live = None if recorder is None else recorder.live
+        if self.live is not None:
+            self.live.serve_commands(self.operator_command)
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
@@ -203,13 +212,22 @@ class GroundStation:
             query.reply_err(b"the payload is too large")
             return
         payload = raw.to_bytes() if raw is not None else b""
+        query.reply(query.key_expr, json.dumps(self.operator_command(verb, payload)).encode())
+
+    def operator_command(self, verb: str, payload: bytes = b"") -> dict:
+        """Carry out an operator command on the daemon's loop and wait for its answer (at most
+        :data:`COMMAND_WAIT_S`): what ``gcs cmd`` and the live view's services call, from
+        another thread than the loop's.
+
+        Returns:
+            :meth:`command`'s answer, or ``{"ok": False, "error": ...}`` if the loop did not
+            answer in time.
+        """
         done = threading.Event()
         result: dict = {}
         self._queue("command", (verb, payload, done, result))
-        done.wait(5.0)
-        query.reply(
-            query.key_expr, json.dumps(result or {"ok": False, "error": "the gcs did not answer"}).encode()
-        )
+        done.wait(COMMAND_WAIT_S)
+        return dict(result) or {"ok": False, "error": "the gcs did not answer"}
 
     # ------------------------------------------------------------------------- loop thread
 
@@ -440,6 +458,11 @@ class GroundStation:
         sp = self.setpoints()
         if self.recorder is not None:
             self.recorder.fleet_snapshot(self._t_ns(sim), pos, sp)
+        live = self.live
+        if live is not None and time.time() - self._last_status_wall >= STATUS_INTERVAL_S:
+            self._last_status_wall = time.time()
+            if live.wants(STATUS_TOPIC):
+                live.publish_status(self.status())
         if self.coverage_start_sim_s is None:
             return
         self.convergence.add(

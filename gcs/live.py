@@ -29,6 +29,7 @@ from gcs.console import (
     status_table,
 )
 from gcs.daemon import GroundStation
+from gcs.liveview import LiveViewError, add_foxglove_arguments, open_live_view
 from gcs.up import BRIDGE_NICE, PROCESSES_PER_CORE, bridges_per_process, cmd_up  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
@@ -86,13 +87,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     on_signals(stop.set)
     try:
+        live = open_live_view(args, name=f"covernet fleet {fleet.name}", services=True, prog="gcs run")
+    except LiveViewError as exc:
+        print(f"gcs run: error: {exc}", file=sys.stderr)
+        return 2
+    try:
         session = open_client(
             fleet.zenoh.router, args.zenoh or fleet.zenoh.config, args.zenoh_timeout_s, stop.is_set
         )
     except ZenohUnavailableError as exc:
         print(f"gcs run: error: {exc}", file=sys.stderr)
+        if live is not None:
+            live.close()
         return 1
-    rec = open_recorder(args.record, fleet)
+    rec = open_recorder(args.record, fleet, live)
     gs = GroundStation(fleet, session, targets, args.time_scale, bring_up=not args.no_bring_up, recorder=rec)
     last_print = 0.0
     try:
@@ -123,6 +131,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 1
     finally:
         close_recorder(rec)
+        if live is not None:
+            live.close()
 
 
 def _land_and_close(gs: GroundStation, session: zenoh.Session, code: int, timeout_s: float = 90.0) -> int:
@@ -263,6 +273,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="pick up a fleet that is already flying (no GUIDED/arm/takeoff)",
     )
     add_record_argument(r)
+    add_foxglove_arguments(r)
     zsession.add_config_argument(r)
     r.add_argument("--zenoh-timeout-s", type=float, default=30.0, help="how long to wait for the router")
     r.set_defaults(func=cmd_run)

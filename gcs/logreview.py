@@ -156,6 +156,24 @@ def cmd_repair(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``gcs log serve``: the log over the Foxglove WebSocket protocol until Ctrl-C (or, with
+    ``--once``, its end)."""
+    from gcs.logserve import serve
+
+    return serve(args.file, args, "gcs log serve", once=args.once, quiet=args.quiet)
+
+
+def speed_arg(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value <= 1000:
+        raise argparse.ArgumentTypeError(f"takes a factor in (0, 1000] (got {text!r})")
+    return value
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``gcs log`` and its subcommands to the ``gcs`` parser."""
     p = sub.add_parser(
@@ -263,3 +281,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     r.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     r.set_defaults(func=_guarded(cmd_repair))
+
+    from gcs.liveview import add_foxglove_arguments
+
+    sv = logsub.add_parser(
+        "serve",
+        help="serve a log to Foxglove (WebSocket), with playback controls",
+        description=(
+            "Serve a flight log (live or dry run, whole or cut short) over the Foxglove WebSocket protocol with "
+            "its time range, so that Foxglove's playback bar (play, pause, speed, seek) works: Open connection → "
+            "Foxglove WebSocket → ws://HOST:PORT. It waits, paused at the start, until a viewer subscribes, then "
+            "plays at --speed; after the end it stays, paused, until Ctrl-C (--loop: plays again; --once: exits)."
+        ),
+    )
+    sv.add_argument("file", type=Path, metavar="FILE", help="the flight log (.mcap)")
+    add_foxglove_arguments(sv)
+    sv.add_argument(
+        "--speed", type=speed_arg, default=1.0, metavar="X", help="log seconds per wall second (default 1)"
+    )
+    sv.add_argument("--loop", action="store_true", help="play again from the start at the end")
+    sv.add_argument("--once", action="store_true", help="exit when the end has been played (scripts, tests)")
+    sv.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    sv.set_defaults(func=_guarded(cmd_serve))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -106,9 +107,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     report.write_json(doc, args.json)
     f = doc.flight
     progress.done(f"{f.duration_s:.1f} s of flight, {f.real_time_factor:.0f}x real time")
-    if args.record is not None:
-        stats = recorder.record_dry_run(args.record, fleet, result, targets, flight)
-        if not args.quiet:
+    record = args.record
+    if record is None and args.foxglove is not None:
+        record = Path(tempfile.mkdtemp(prefix="covernet-simulate-")) / "dry-run.mcap"
+    if record is not None:
+        stats = recorder.record_dry_run(record, fleet, result, targets, flight)
+        if not args.quiet and args.record is not None:
             print(
                 f"flight log: {stats['messages']} messages, {stats['bytes'] / 1e6:.2f} MB -> {args.record}",
                 file=sys.stderr,
@@ -138,6 +142,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
         if f.unsettled:
             print(unsettled_note(f.unsettled, f.duration_s), file=sys.stderr)
+    if args.foxglove is not None and record is not None:
+        from gcs.logserve import serve
+
+        return serve(record, args, "gcs simulate", quiet=args.quiet)
     return 0
 
 
@@ -240,6 +248,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="FILE.mcap",
         help="write the dry run as a flight log (MCAP; review it with gcs log)",
+    )
+    from gcs.liveview import add_foxglove_arguments
+    from gcs.logreview import speed_arg
+
+    add_foxglove_arguments(s, default=None)
+    s.add_argument(
+        "--speed",
+        type=speed_arg,
+        default=1.0,
+        metavar="X",
+        help="with --foxglove: simulated seconds per wall second of the served dry run (default 1)",
     )
     s.set_defaults(func=cmd_simulate)
 

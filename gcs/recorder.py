@@ -32,14 +32,20 @@ Channels (topic: schema):
 The fleet (name, network, mission parameters, home) is the MCAP metadata record
 ``covernet.fleet`` and the fleet file's text an attachment, so a log can be reviewed without
 its fleet file.
+
+The live view (:class:`gcs.liveview.LiveView`) is the recorder's second sink: every message
+written to the file goes to it too, encoded once, on the same topic with the same schema and
+log time. A recorder may have either sink or both; without a file, a message nobody watches is
+not even encoded.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -67,6 +73,9 @@ from gcs.logdocuments import targets_document as targets_document
 from gcs.mcapwriter import ChunkedWriter
 from gcs.mission import mission_for
 
+if TYPE_CHECKING:
+    from gcs.liveview import LiveView
+
 log = logging.getLogger(__name__)
 
 SOURCES = ("live", "simulate")
@@ -89,9 +98,11 @@ class FlightRecorder:
     """Writes one flight's MCAP log. Thread-safe; usable as a context manager.
 
     Args:
-        path: the ``.mcap`` file to write (its folder is created; an existing file is replaced).
+        path: the ``.mcap`` file to write (its folder is created; an existing file is replaced),
+            or None: no file (a live view only).
         fleet: the fleet file the flight flies.
         source: ``"live"`` (``gcs run/up``) or ``"simulate"`` (a dry run).
+        live: a live view that gets every message too (the caller starts and stops it).
         chunk_size: bytes of messages per chunk before compression; a crash loses at most the
             open chunk.
         flush_interval_s: wall seconds between forced chunk ends + fsyncs (0: only when a chunk
@@ -100,18 +111,24 @@ class FlightRecorder:
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         fleet: Fleet,
         *,
         source: str,
         chunk_size: int = 64 * 1024,
         flush_interval_s: float = 1.0,
+        live: LiveView | None = None,
     ) -> None:
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES} (got {source!r})")
         if chunk_size < 1024:
             raise ValueError(f"chunk_size must be at least 1024 bytes (got {chunk_size})")
-        self.path = Path(path)
+        if path is None and live is None:
+            raise ValueError("a recorder needs a file, a live view or both")
+        self.path = None if path is None else Path(path)
+        self.live = live
+        #: schema bytes registered for a name (the MAVLink ones), for the live view's channels
+        self._custom_schemas: dict[str, bytes] = {}
         self.fleet = fleet
         self.source = source
         net = fleet.network
@@ -125,20 +142,25 @@ class FlightRecorder:
         self._last_location_ns: int | None = None
         self._last_static_ns: int | None = None
         self._static: dict[str, bytes] = {}
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._out = ChunkedWriter(
-            self.path,
-            chunk_size=chunk_size,
-            library="covernet-fleet gcs.recorder",
-            schema_data=fx.schema_bytes,
-            schema_encoding=fx.SCHEMA_ENCODING,
-            message_encoding=fx.MESSAGE_ENCODING,
-            logger=log,
-        )
+        self._out: ChunkedWriter | None = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._out = ChunkedWriter(
+                self.path,
+                chunk_size=chunk_size,
+                library="covernet-fleet gcs.recorder",
+                schema_data=fx.schema_bytes,
+                schema_encoding=fx.SCHEMA_ENCODING,
+                message_encoding=fx.MESSAGE_ENCODING,
+                logger=log,
+            )
         #: the writer's lock: a record's messages (a mission and its scene) stay together
-        self._lock = self._out.lock
-        self._write_fleet_info()
-        self._out.start_timer(flush_interval_s)
+        self._lock = self._out.lock if self._out is not None else threading.RLock()
+        if self._out is not None:
+            self._write_fleet_info()
+            self._out.start_timer(flush_interval_s)
+        if live is not None:
+            self._advertise_live(live)
 
     # ---------------------------------------------------------------------------- records
 
@@ -181,11 +203,15 @@ class FlightRecorder:
 
     def agent_state(self, t_ns: int, state: AgentState) -> None:
         """An agent's state message as published on ``agent/<id>/state``, on ``/agents/state``."""
+        if self._out is None and not self.live.wants("/agents/state"):
+            return
         self._write("/agents/state", "covernet.AgentState", t_ns, state.encode())
 
     def coverage(self, t_ns: int, cov: Coverage) -> None:
         """An agent's coverage message (weights, zone, setpoint) as published on
         ``agent/<id>/coverage``, on ``/agents/coverage``."""
+        if self._out is None and not self.live.wants("/agents/coverage"):
+            return
         self._write("/agents/coverage", "covernet.Coverage", t_ns, cov.encode())
 
     def mavlink(self, t_ns: int, agent_id: int, msg: Any, direction: str = "rx") -> None:
@@ -196,15 +222,24 @@ class FlightRecorder:
             raise ValueError(f"direction must be 'rx' or 'tx' (got {direction!r})")
         try:
             kind = msg.get_type()
+            topic = f"/mavlink/{direction}/{kind}"
+            if self._out is None and not self.live.wants(topic):
+                return
             data = fx.mavlink_payload(agent_id, msg)
         except Exception as exc:  # a message pymavlink itself cannot render
-            self._out.drop(f"MAVLink message not recorded: {exc}")
+            if self._out is not None:
+                self._out.drop(f"MAVLink message not recorded: {exc}")
             return
         with self._lock:
-            topic = f"/mavlink/{direction}/{kind}"
             name = f"mavlink.{kind}"
-            if not self._out.has_channel(topic) and not self._out.has_schema(name):
-                self._out.register_schema(name, fx.mavlink_schema(msg))
+            if name not in self._custom_schemas:
+                self._custom_schemas[name] = fx.mavlink_schema(msg)
+                if (
+                    self._out is not None
+                    and not self._out.has_channel(topic)
+                    and not self._out.has_schema(name)
+                ):
+                    self._out.register_schema(name, self._custom_schemas[name])
             self._write(topic, name, t_ns, data)
 
     def event(self, t_ns: int, kind: str, text: str) -> None:
@@ -236,12 +271,16 @@ class FlightRecorder:
             if not _due(self._last_scene_ns, t_ns, SCENE_INTERVAL_NS):
                 return
             self._last_scene_ns = t_ns
+            if self.live is not None:
+                self.live.broadcast_time(t_ns)
             ok = np.isfinite(pos).all(axis=1)
-            scene = fleet_scene(t_ns, pos, ok, sp, self._role_of, self._zone_edges)
-            self._write("/scene/fleet", fx.SCENE_UPDATE, t_ns, scene)
-            rows = np.flatnonzero(ok)
-            tf = fx.frame_transforms_json(t_ns, [f"agent_{i + 1}" for i in rows], pos[rows])
-            self._write("/tf", fx.FRAME_TRANSFORMS, t_ns, tf, _ROWS_TF)
+            if self._wants("/scene/fleet"):
+                scene = fleet_scene(t_ns, pos, ok, sp, self._role_of, self._zone_edges)
+                self._write("/scene/fleet", fx.SCENE_UPDATE, t_ns, scene)
+            if self._wants("/tf"):
+                rows = np.flatnonzero(ok)
+                tf = fx.frame_transforms_json(t_ns, [f"agent_{i + 1}" for i in rows], pos[rows])
+                self._write("/tf", fx.FRAME_TRANSFORMS, t_ns, tf, _ROWS_TF)
             if _due(self._last_location_ns, t_ns, LOCATION_INTERVAL_NS):
                 self._last_location_ns = t_ns
                 self._locations(t_ns, pos, ok)
@@ -255,16 +294,29 @@ class FlightRecorder:
     # ------------------------------------------------------------------------- lifecycle
 
     def flush(self) -> None:
-        """End the open chunk and flush and fsync the file now."""
-        self._out.flush()
+        """End the open chunk and flush and fsync the file now (no file: nothing)."""
+        if self._out is not None:
+            self._out.flush()
 
     def close(self) -> None:
-        """Finish the file (summary and index) and close it; idempotent."""
-        self._out.close()
+        """Finish the file (summary and index) and close it; idempotent. The live view is
+        the caller's to stop."""
+        if self._out is not None:
+            self._out.close()
 
     def stats(self) -> dict[str, Any]:
-        """``messages`` written, ``bytes`` in the file so far, ``dropped`` (not recorded: after
-        :meth:`close` or on a write error), ``channels``, ``timer_flushes``, ``closed``."""
+        """The file's ``messages`` written, ``bytes`` in the file so far, ``dropped`` (not
+        recorded: after :meth:`close` or on a write error), ``channels``, ``timer_flushes``,
+        ``closed`` (all 0 / False without a file)."""
+        if self._out is None:
+            return {
+                "messages": 0,
+                "bytes": 0,
+                "dropped": 0,
+                "channels": 0,
+                "timer_flushes": 0,
+                "closed": False,
+            }
         return self._out.stats()
 
     def __enter__(self) -> FlightRecorder:
@@ -275,10 +327,45 @@ class FlightRecorder:
 
     # ----------------------------------------------------------------------------- inside
 
+    def _wants(self, topic: str) -> bool:
+        return self._out is not None or (self.live is not None and self.live.wants(topic))
+
     def _write(
         self, topic: str, schema: str, t_ns: int, data: bytes, metadata: dict[str, str] | None = None
     ) -> None:
-        self._out.write(topic, schema, t_ns, data, metadata)
+        if self._out is not None:
+            self._out.write(topic, schema, t_ns, data, metadata)
+        live = self.live
+        if live is not None:
+            try:
+                if not live.has_channel(topic):
+                    live.advertise(
+                        topic, schema, self._custom_schemas.get(schema) or fx.schema_bytes(schema), metadata
+                    )
+                live.write(topic, t_ns, data)
+            except Exception:  # the viewer's side never stops the flight or its log
+                log.debug("live view: %s not sent", topic, exc_info=True)
+
+    def _advertise_live(self, live: LiveView) -> None:
+        """Advertise the flight's channels before its first message, so a viewer that connects
+        early subscribes to them all (the MAVLink ones come as their types are first seen)."""
+        gt = _GROUND_TRUTH_META
+        fixed = [
+            ("/mission", "covernet.Mission", None),
+            ("/ground_truth/plan", "covernet.Plan", {**gt, "csv_rows": "agents"}),
+            ("/ground_truth/targets", "covernet.Targets", {**gt, "csv_rows": "targets"}),
+            ("/agents/state", "covernet.AgentState", None),
+            ("/agents/coverage", "covernet.Coverage", None),
+            ("/events", "covernet.Event", None),
+            ("/log", fx.LOG, None),
+            ("/scene/fleet", fx.SCENE_UPDATE, None),
+            ("/scene/mission", fx.SCENE_UPDATE, None),
+            ("/scene/ground_truth", fx.SCENE_UPDATE, gt),
+            ("/tf", fx.FRAME_TRANSFORMS, _ROWS_TF),
+        ]
+        fixed += [(f"/location/{a}", fx.LOCATION_FIX, None) for a in range(1, self._n + 1)]
+        for topic, schema, meta in fixed:
+            live.advertise(topic, schema, fx.schema_bytes(schema), meta)
 
     def _write_fleet_info(self) -> None:
         self._out.add_metadata(FLEET_METADATA, fleet_metadata(self.fleet, self.source))
@@ -298,6 +385,8 @@ class FlightRecorder:
         h = self._home
         lat, lon, alt = frames.map_to_global(pos, h.latitude_deg, h.longitude_deg, h.altitude_m)
         for i in np.flatnonzero(ok):
+            if not self._wants(f"/location/{i + 1}"):
+                continue
             role = self._roles[i] if i < self._n else ROLE_FOLLOWER
             doc = fx.location_fix(t_ns, f"agent_{i + 1}", lat[i], lon[i], alt[i], fx.ROLE_COLORS[role])
             self._write(f"/location/{i + 1}", fx.LOCATION_FIX, t_ns, fx.dumps(doc))
@@ -327,12 +416,18 @@ def record_dry_run(
     targets: Targets,
     flight: Flight,
     started_unix_s: float | None = None,
+    live: LiveView | None = None,
+    speed: float | None = None,
 ) -> dict[str, Any]:
     """Write a dry run (:func:`covernet.simulate.simulate`) as a flight log, through the same
     recorder as a live flight: the mission in phase coverage and ``coverage-start`` at t = 0, the
     plan and targets, every tick's agent states and coverage messages, fleet snapshots, and an
     end event. Velocities are the backward differences of the positions (0 at the start); the
     wall clock of a tick is its share of the run's wall time from ``started_unix_s``.
+
+    With ``live``, the same messages go to the live view too; with ``speed`` (simulated seconds
+    per wall second) the ticks are paced so a viewer watches the flight at that speed. ``path``
+    None: the live view only.
 
     Returns:
         The recorder's :meth:`FlightRecorder.stats` after closing.
@@ -347,11 +442,16 @@ def record_dry_run(
     nbrs = [net.neighbours_of(a) for a in range(first, n + 1)]
     vel = np.zeros_like(flight.positions)
     vel[1:] = np.diff(flight.positions, axis=0) * rate_hz
-    with FlightRecorder(path, fleet, source="simulate", flush_interval_s=0) as rec:
+    paced_from = time.monotonic()
+    with FlightRecorder(path, fleet, source="simulate", flush_interval_s=0, live=live) as rec:
         rec.mission(0, dry_run_mission(fleet))
         rec.plan(0, plan, targets)
         for k in range(ticks):
             t_ns = round(float(t_s[k]) * 1e9)
+            if speed is not None:
+                ahead_s = (float(t_s[k]) - float(t_s[0])) / speed - (time.monotonic() - paced_from)
+                if ahead_s > 0:
+                    time.sleep(ahead_s)
             wall = started + flight.wall_s * (k / max(1, ticks - 1))
             pos, v, sp = flight.positions[k].tolist(), vel[k].tolist(), flight.setpoints[k].tolist()
             for i in range(n):

@@ -28,6 +28,7 @@ from gcs.console import (
     print_status,
 )
 from gcs.daemon import GroundStation
+from gcs.liveview import LiveViewError, add_foxglove_arguments, open_live_view
 from gcs.supervisor import Supervisor, own_resources
 from gcs.upsummary import print_summary, stats_files, up_document
 
@@ -57,6 +58,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     if busy:
         print(f"gcs up: error: {busy} (is another fleet running?)", file=sys.stderr)
         return 1
+    try:
+        live = open_live_view(args, name=f"covernet fleet {fleet.name}", services=True, prog="gcs up")
+    except LiveViewError as exc:
+        print(f"gcs up: error: {exc}", file=sys.stderr)
+        return 2
     fleet_arg = ["--fleet", str(fleet.path)]
     code = 1
     session = None
@@ -128,7 +134,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             )
         gcs_config = fleet.zenoh.config if creds is None else creds.clients["gcs"]
         session = open_client(fleet.zenoh.router, gcs_config, 60.0, stop.is_set)
-        rec = open_recorder(args.record, fleet)
+        rec = open_recorder(args.record, fleet, live)
         gs = GroundStation(fleet, session, targets, args.speedup, recorder=rec)
         last_print = 0.0
         done_reason = ""
@@ -174,7 +180,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]), 3
             )
         doc = up_document(gs, resources, wall_s, done_reason, stats_files(work))
-        if rec is not None:
+        if rec is not None and rec.path is not None:
             rec.flush()
             doc.recorder = RecorderStats(path=str(rec.path), **rec.stats())
         print_summary(doc)
@@ -192,6 +198,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             session.close()
         children.stop()
         close_recorder(rec)
+        if live is not None:
+            live.close()
         credentials.withdraw_operator(fleet.name, operator)
 
 
@@ -282,6 +290,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--json", type=Path, default=None, help="write the summary (the shape of gcs simulate's file)"
     )
     add_record_argument(u)
+    add_foxglove_arguments(u)
     u.add_argument(
         "--bridges-per-process",
         default="auto",
