@@ -19,6 +19,8 @@ __all__ = [
     "PlanMessage",
     "TargetRow",
     "TargetsMessage",
+    "TrackedAgent",
+    "Tracking",
     "decode_event",
     "decode_mavlink_header",
     "decode_targets",
@@ -84,6 +86,35 @@ class TargetsMessage(msgspec.Struct, frozen=True):
     source: Annotated[str, msgspec.Meta(description="a built-in shape name or a CSV path")]
     count: Annotated[int, msgspec.Meta(ge=1)]
     targets: list[TargetRow]
+
+    def encode(self) -> bytes:
+        return ENCODER.encode(self)
+
+
+class TrackedAgent(msgspec.Struct, frozen=True):
+    """One agent against its plan, for a plot: its distance to its planned position and a
+    follower's weights beside the plan's (lists, so a plot path indexes them)."""
+
+    id: AgentId
+    error_m: Annotated[
+        float | None, msgspec.Meta(description="distance to its planned position, metres; null: unknown")
+    ]
+    weights: Annotated[
+        list[float],
+        msgspec.Meta(description="a follower's last reported weights, in_neighbours order; [] else"),
+    ]
+    desired_weights: Annotated[
+        list[float], msgspec.Meta(description="the plan's, same order; [] for a leader")
+    ]
+
+
+class Tracking(msgspec.Struct, frozen=True):
+    """The fleet against its plan at one instant (``/fleet/tracking``, 10 Hz of log time): what
+    a plot of every agent's error and of one follower's weights reads."""
+
+    t: Annotated[float, msgspec.Meta(description="simulation clock, s")]
+    max_error_m: Annotated[float | None, msgspec.Meta(description="the worst agent's error, metres")]
+    agents: Annotated[list[TrackedAgent], msgspec.Meta(description="row i is agent i + 1")]
 
     def encode(self) -> bytes:
         return ENCODER.encode(self)

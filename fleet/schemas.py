@@ -20,6 +20,7 @@ GENERATED_SCHEMAS: dict[str, Any] = {
     "covernet.Plan": logmessages.PlanMessage,
     "covernet.Targets": logmessages.TargetsMessage,
     "covernet.Event": logmessages.Event,
+    "covernet.Tracking": logmessages.Tracking,
     "covernet.FleetFile": fleetschema.FleetFileDoc,
 }
 

@@ -13,7 +13,7 @@ import sys
 from covernet.errors import CovernetError
 from fleet.errors import FleetError
 from fleet.zsession import ZenohUnavailableError
-from gcs import drill, live, logreview, offline, secure
+from gcs import drill, foxglovelayout, live, logreview, offline, secure
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     logreview.register(sub)
     secure.register(sub)
     drill.register(sub)
+    foxglovelayout.register(sub)
     return parser
 
 

@@ -38,6 +38,7 @@ COVERNET_SCHEMAS = (
     "covernet.AgentState",
     "covernet.Coverage",
     "covernet.Event",
+    "covernet.Tracking",
 )
 
 #: foxglove.Log levels.

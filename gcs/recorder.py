@@ -23,6 +23,8 @@ Channels (topic: schema):
 * ``/ground_truth/plan``: ``covernet.Plan``; ``/ground_truth/targets``: ``covernet.Targets``;
 * ``/mavlink/rx/<MSG>``, ``/mavlink/tx/<MSG>``: ``mavlink.<MSG>``;
 * ``/events``: ``covernet.Event``, mirrored on ``/log``: ``foxglove.Log``;
+* ``/fleet/tracking``: ``covernet.Tracking`` (every agent's error to the plan and a follower's
+  weights beside the plan's, 10 Hz of log time: what the layout's plots read);
 * ``/scene/fleet`` (vehicles, setpoints, live zones), ``/scene/mission`` (leading polytope),
   ``/scene/ground_truth`` (desired positions and zones, targets): ``foxglove.SceneUpdate``;
   ``/tf``: ``foxglove.FrameTransforms`` (``map`` -> ``agent_<id>``; the 3-D panel labels the
@@ -57,7 +59,7 @@ from covernet.targets import Targets
 from fleet import frames
 from fleet.codecs import AgentState, Coverage, Mission
 from fleet.fleetfile import Fleet
-from fleet.logmessages import Event
+from fleet.logmessages import Event, TrackedAgent, Tracking
 from fleet.states import BridgeStatus, MissionPhase, ZoneState
 from gcs import foxglove as fx
 
@@ -142,6 +144,13 @@ class FlightRecorder:
         self._last_location_ns: int | None = None
         self._last_static_ns: int | None = None
         self._static: dict[str, bytes] = {}
+        #: the plan's positions and weights (for /fleet/tracking), and the last reported weights
+        self._desired_m: np.ndarray | None = None
+        self._desired_w: list[list[float]] = [[] for _ in range(self._n)]
+        self._weights: list[list[float]] = [[] for _ in range(self._n)]
+        self._in_nbrs = [
+            net.neighbours_of(a) if net.role(a) == ROLE_FOLLOWER else [] for a in range(1, self._n + 1)
+        ]
         self._out: ChunkedWriter | None = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -178,6 +187,11 @@ class FlightRecorder:
         """The plan the flight is judged against (Algorithm 1's desired positions and weights)
         and the world's targets it was made from: ground truth, not known to the agents."""
         with self._lock:
+            self._desired_m = np.asarray(plan.desired_positions, dtype=float)
+            first = plan.network.first_follower
+            for row, w in enumerate(np.asarray(plan.desired_weights, dtype=float).tolist()):
+                if first - 1 + row < self._n:
+                    self._desired_w[first - 1 + row] = w
             self._write(
                 "/ground_truth/plan",
                 "covernet.Plan",
@@ -210,6 +224,9 @@ class FlightRecorder:
     def coverage(self, t_ns: int, cov: Coverage) -> None:
         """An agent's coverage message (weights, zone, setpoint) as published on
         ``agent/<id>/coverage``, on ``/agents/coverage``."""
+        a = cov.agent_id
+        if 1 <= a <= self._n and cov.weights:
+            self._weights[a - 1] = [float(cov.weights.get(j, 0.0)) for j in self._in_nbrs[a - 1]]
         if self._out is None and not self.live.wants("/agents/coverage"):
             return
         self._write("/agents/coverage", "covernet.Coverage", t_ns, cov.encode())
@@ -277,6 +294,8 @@ class FlightRecorder:
             if self._wants("/scene/fleet"):
                 scene = fleet_scene(t_ns, pos, ok, sp, self._role_of, self._zone_edges)
                 self._write("/scene/fleet", fx.SCENE_UPDATE, t_ns, scene)
+            if self._desired_m is not None and self._wants(TRACKING_TOPIC):
+                self._write(TRACKING_TOPIC, "covernet.Tracking", t_ns, self._tracking(t_ns, pos, ok))
             if self._wants("/tf"):
                 rows = np.flatnonzero(ok)
                 tf = fx.frame_transforms_json(t_ns, [f"agent_{i + 1}" for i in rows], pos[rows])
@@ -346,6 +365,24 @@ class FlightRecorder:
             except Exception:  # the viewer's side never stops the flight or its log
                 log.debug("live view: %s not sent", topic, exc_info=True)
 
+    def _tracking(self, t_ns: int, pos: np.ndarray, ok: np.ndarray) -> bytes:
+        desired = self._desired_m
+        assert desired is not None
+        n = min(self._n, len(pos), len(desired))
+        err = np.linalg.norm(pos[:n] - desired[:n], axis=1)
+        known = ok[:n]
+        rows = [
+            TrackedAgent(
+                i + 1,
+                round(float(err[i]), 4) if known[i] else None,
+                self._weights[i],
+                self._desired_w[i],
+            )
+            for i in range(n)
+        ]
+        worst = round(float(err[known].max()), 4) if known.any() else None
+        return Tracking(t_ns / 1e9, worst, rows).encode()
+
     def _advertise_live(self, live: LiveView) -> None:
         """Advertise the flight's channels before its first message, so a viewer that connects
         early subscribes to them all (the MAVLink ones come as their types are first seen)."""
@@ -362,6 +399,7 @@ class FlightRecorder:
             ("/scene/mission", fx.SCENE_UPDATE, None),
             ("/scene/ground_truth", fx.SCENE_UPDATE, gt),
             ("/tf", fx.FRAME_TRANSFORMS, _ROWS_TF),
+            (TRACKING_TOPIC, "covernet.Tracking", None),
         ]
         fixed += [(f"/location/{a}", fx.LOCATION_FIX, None) for a in range(1, self._n + 1)]
         for topic, schema, meta in fixed:
@@ -393,6 +431,8 @@ class FlightRecorder:
 
 
 _ROWS_TF = {"csv_rows": "transforms"}
+#: Every agent's error to the plan and the followers' weights (:class:`fleet.logmessages.Tracking`).
+TRACKING_TOPIC = "/fleet/tracking"
 
 
 def _due(last_ns: int | None, t_ns: int, interval_ns: int) -> bool:

@@ -446,3 +446,45 @@ def test_gcs_up_serves_the_flight_live_obeys_services_and_its_log_replays(tmp_pa
     assert replay.count("/agents/state") == in_file["/agents/state"]
     assert replay.count("/mavlink/rx/LOCAL_POSITION_NED") == in_file["/mavlink/rx/LOCAL_POSITION_NED"]
     assert "played through 1 time" in serve_log.read_text()
+
+
+# -------------------------------------------------------------------------------- layout
+
+
+def _panels(node: dict) -> list[dict]:
+    if node.get("type") == "panel":
+        return [node]
+    return [p for item in node.get("items", []) for p in _panels(item["content"])]
+
+
+def test_the_shipped_layout_is_the_default_mission_s_and_reads_channels_the_log_has(tmp_path: Path) -> None:
+    from gcs.foxglovelayout import layout_json
+
+    fleet = load(REPO / "deploy" / "fleet.toml")
+    text = layout_json(fleet)
+    assert (REPO / "deploy" / "foxglove-layout.json").read_text() == text, (
+        "run: gcs layout --out deploy/foxglove-layout.json"
+    )
+    doc = json.loads(text)
+    panels = {p["panelType"]: p for p in _panels(doc["content"])}
+    assert {"ThreeDee", "Map", "Plot", "Log", "ServiceCall"} <= set(panels)
+    assert panels["Log"]["config"]["topicToRender"] == "/log"
+    paths = [
+        s["value"] for p in _panels(doc["content"]) if p["panelType"] == "Plot" for s in p["config"]["paths"]
+    ]
+    assert "/fleet/tracking.agents[:].error_m" in paths
+    weight_paths = [p for p in paths if ".weights[" in p or ".desired_weights[" in p]
+    assert len(weight_paths) == 2 * len(fleet.network.neighbours_of(41))
+    assert all(p.startswith("/fleet/tracking.agents[40].") for p in weight_paths)
+    # the paths resolve in a recorded flight: agent 41's row has its weights and the plan's
+    targets = fleet.targets(None)
+    path = tmp_path / "dry.mcap"
+    record_dry_run(path, fleet, plan_for(fleet, targets), targets, fly(fleet, targets, 1.0))
+    tracking = [json.loads(e.data) for e in LogScan(path) if e.topic == "/fleet/tracking"]
+    assert len(tracking) >= 10
+    last = tracking[-1]
+    assert last["agents"][40]["id"] == 41
+    assert len(last["agents"][40]["weights"]) == len(last["agents"][40]["desired_weights"]) == 3
+    assert len(last["agents"]) == 57 and last["max_error_m"] == max(a["error_m"] for a in last["agents"])
+    for a in last["agents"][:5]:  # leaders: no weights
+        assert a["weights"] == [] and a["desired_weights"] == []
