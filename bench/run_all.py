@@ -33,6 +33,7 @@ PARTS = (
     "sitl",
     "live",
     "mavproxy",
+    "liveview",
     "bridge",
     "recorder",
     "large",
@@ -187,6 +188,12 @@ def part_mavproxy(tmp: Path, quick: bool) -> dict:
     out = tmp / "mavproxy.json"
     # the first run makes MAVProxy's own venv from PyPI (about 30 s)
     run(["-m", "bench.bench_mavproxy", "--window-s", "15" if quick else "30", "--json", str(out)], 1200)
+    return json.loads(out.read_text())
+
+
+def part_liveview(tmp: Path, quick: bool) -> dict:
+    out = tmp / "liveview.json"
+    run(["-m", "bench.bench_liveview", "--window-s", "10" if quick else "20", "--json", str(out)], 1800)
     return json.loads(out.read_text())
 
 

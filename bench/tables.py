@@ -191,6 +191,12 @@ def md_mavproxy(doc: dict) -> list[str]:
     return report(doc)
 
 
+def md_liveview(doc: dict) -> list[str]:
+    from bench.bench_liveview import report
+
+    return report(doc)
+
+
 def md_bridge(doc: dict) -> list[str]:
     from bench.bench_bridge import report
 
@@ -292,6 +298,12 @@ def _md_recorded(r: dict) -> str:
     return text
 
 
+#: The live view's section title (issue 19).
+LIVEVIEW_TITLE = (
+    "The live view: a Foxglove viewer's cost to the gcs, and a stuck one (`bench.bench_liveview`)"
+)
+
+
 def earlier_sections(path: Path) -> tuple[str, dict[str, str]]:
     """The sections of an earlier report, by title (the text under each ``## `` heading), and the
     line that says when it was written ("" if there is none)."""
@@ -335,6 +347,7 @@ def render(
         ("sitl", "sitl: vehicles per core (`bench.bench_sitl`)", md_sitl),
         ("live", "The live fleet, real time (`bench.bench_live --layers ...`)", md_live),
         ("mavproxy", "The gcs against MAVProxy on the same vehicles (`bench.bench_mavproxy`)", md_mavproxy),
+        ("liveview", LIVEVIEW_TITLE, md_liveview),
         ("bridge", "A bridge process: start-up and memory (`bench.bench_bridge`)", md_bridge),
         ("recorder", "The flight recorder (`bench.bench_recorder --layers ...`)", md_recorder),
         ("large", "Large live fleets, slower than real time (`gcs up --speedup`)", md_large),
