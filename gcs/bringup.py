@@ -139,7 +139,7 @@ class BringUp:
         if late is None:
             return
         if not late:
-            self.gs.event("stage", f"{stage.name} done in {now - self.started:.1f} s")
+            self.gs.event("stage", self.done_text(stage.name, now - self.started))
             self.index += 1
             self.started = now
             self._resent_at = -math.inf
@@ -148,6 +148,18 @@ class BringUp:
         if now - self.started > limit_s:
             self.failed = f"stage {stage.name} timed out after {limit_s:.0f} s; late: {ids_text(late)}"
             self.gs.event("stage", self.failed)
+
+    def done_text(self, name: str, took_s: float) -> str:
+        """The operator's one line for a stage done, e.g. ``arm: 57/57 in 1.0 s``."""
+        gs = self.gs
+        n = len(gs.vehicles.views)
+        if name == BringupStage.PROBE:
+            return f"probe: no fleet flying yet, bringing {n} vehicles up ({took_s:.1f} s)"
+        if name == BringupStage.TAKEOFF:
+            return f"takeoff: {n}/{n} at {gs.fleet.mission.altitude_m:g} m in {took_s:.1f} s"
+        if name == BringupStage.COVERAGE:
+            return f"coverage: {n}/{n} bridges active in {took_s:.1f} s"
+        return f"{name}: {n}/{n} in {took_s:.1f} s"
 
     def limit_s(self, stage: Stage) -> float:
         """A stage's timeout in wall seconds: the vehicles' stages (GUIDED, arming, takeoff,

@@ -293,8 +293,14 @@ class GroundStation:
             except Exception as exc:  # a payload nothing foresaw: counted, never the end of the gcs
                 log.exception("unexpected error on a %s message", kind)
                 self._rejected(kind, exc)
+        quiet_modes = self.stage_index < len(STAGES) or self.mission.phase in (
+            MissionPhase.LAND,
+            MissionPhase.RTL,
+        )
         for agent, text in self.vehicles.events:
-            self.event("vehicle", f"{agent}: {text}")
+            # the modes the bring-up and a landing command, vehicle by vehicle: the stage's one
+            # line says it for all (-v shows each); a mode change in flight is news
+            self.event("vehicle", f"{agent}: {text}", quiet=quiet_modes and text.startswith("mode "))
         self.vehicles.events.clear()
 
     def _rejected(self, kind: str, exc: Exception) -> None:
@@ -316,10 +322,12 @@ class GroundStation:
                 log.warning("%s", note)
                 self.event("plan", note)
 
-    def event(self, kind: str, text: str) -> None:
+    def event(self, kind: str, text: str, quiet: bool = False) -> None:
+        """Note an event: the status's events, the flight log, and the console (at debug level
+        if ``quiet``: only with ``-v``)."""
         sim = self.sim_time_s()
         self.events.append({"t_s": round(sim, 3), "wall": time.time(), "kind": kind, "text": text})
-        log.info("%s: %s", kind, text)
+        log.log(logging.DEBUG if quiet else logging.INFO, "%s: %s", kind, text)
         if self.recorder is not None:
             self.recorder.event(self._t_ns(sim), kind, text)
 

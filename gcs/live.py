@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shutil
 import signal
 import sys
 import threading
@@ -23,9 +24,11 @@ from gcs.console import (
     FLEET_HELP,
     add_record_argument,
     close_recorder,
+    compact_status_table,
     on_signals,
     open_recorder,
     print_status,
+    say,
     status_table,
 )
 from gcs.daemon import GroundStation
@@ -110,7 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 last_print = time.time()
                 print_status(gs)
             if gs.stage_failed:
-                print(f"gcs run: {gs.stage_failed}; landing the fleet", file=sys.stderr)
+                say(f"gcs run: {gs.stage_failed}; landing the fleet")
                 break
         return _land_and_close(gs, session, 0 if gs.stage_failed is None else 1)
     except KeyboardInterrupt:
@@ -182,12 +185,16 @@ def cmd_status(args: argparse.Namespace) -> int:
             status = json.loads(replies[0].ok.payload.to_bytes())
             if args.json:
                 print(json.dumps(status, indent=1))
+            elif args.watch:
+                size = shutil.get_terminal_size((100, 24))
+                if sys.stdout.isatty():
+                    print("\033[2J\033[H", end="")
+                print(compact_status_table(status, size.columns, size.lines - 1), flush=True)
             else:
                 print(status_table(status))
             if not args.watch:
                 return 0
             time.sleep(args.watch)
-            print("\033[2J\033[H", end="")
     except KeyboardInterrupt:
         return 0
     finally:
@@ -285,7 +292,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--fleet", type=Path, default=None, help=FLEET_HELP)
     s.add_argument("--json", action="store_true", help="the raw status document")
-    s.add_argument("--watch", type=float, default=0.0, metavar="S", help="refresh every S seconds")
+    s.add_argument(
+        "--watch",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="refresh every S seconds: a compact table that fits the terminal, the worst agents first",
+    )
     zsession.add_config_argument(s)
     s.add_argument("--zenoh-timeout-s", type=float, default=10.0)
     s.set_defaults(func=cmd_status)

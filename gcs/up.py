@@ -26,6 +26,7 @@ from gcs.console import (
     on_signals,
     open_recorder,
     print_status,
+    say,
 )
 from gcs.daemon import GroundStation
 from gcs.liveview import LiveViewError, add_foxglove_arguments, open_live_view
@@ -170,7 +171,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         else:
             done_reason = "interrupted"
             code = 130
-        print(f"gcs up: {done_reason}", file=sys.stderr)
+        say(f"gcs up: {done_reason}")
         wall_s = time.time() - started
         children.stop()  # their exact usage comes with their exit
         resources = children.resources()

@@ -189,6 +189,10 @@ def flight_summary(
     )
 
 
+def _at(value: float | None) -> str:
+    return "not reached" if value is None else f"at {value:.3f} s"
+
+
 def print_summary(up: UpDocument) -> None:
     """The summary of an :func:`up_document` on stderr: warnings, convergence, separation,
     resources, setpoint rates and the sitl's pace."""
@@ -203,40 +207,65 @@ def print_summary(up: UpDocument) -> None:
     ]
     if f and f.get("braking"):
         lines += [f"  WARNING: {line}" for line in braking_warnings(f["braking"])]
+    rows: list[tuple[str, str]] = []
     if f:
-        lines += [
-            f"  converged to 0.5 m of the plan at {num(f.get('converged_0p5_s'))} s, to 0.1 m at {num(f.get('converged_0p1_s'))} s (from coverage start)",
-            f"  worst final error to the plan {num(f.get('final_max_error_m'))} m; minimum separation {num(f.get('min_separation_m'))} m "
-            f"(agents {f.get('min_separation', {}).get('agents')} at {num(f.get('min_separation', {}).get('t_s'))} s); "
-            + (
-                f"as the gcs saw it {num(f['min_separation_observed_m'])} m"
-                if f.get("min_separation_observed_m") is not None
-                else "as the gcs saw it (the sitl reported no ground truth)"
+        sep = f.get("min_separation", {})
+        pair = sep.get("agents") or ["-", "-"]
+        seen = (
+            f"; as the gcs saw it {num(f['min_separation_observed_m'])} m"
+            if f.get("min_separation_observed_m") is not None
+            else " (as the gcs saw it: the sitl reported no ground truth)"
+        )
+        rows += [
+            (
+                "converged",
+                f"to 0.5 m of the plan {_at(f.get('converged_0p5_s'))}, to 0.1 m {_at(f.get('converged_0p1_s'))} "
+                "(from coverage start)",
+            ),
+            ("final error", f"{num(f.get('final_max_error_m'))} m, the worst agent's, to its plan"),
+            (
+                "separation",
+                f"{num(f.get('min_separation_m'))} m at the closest (agents {pair[0]} and {pair[-1]} at "
+                f"{num(sep.get('t_s'))} s){seen}",
             ),
         ]
         if (f.get("largest_view_gap_s") or 0.0) > 1.0:
-            lines.append(
-                f"  the gcs's view of the fleet had a gap of {num(f['largest_view_gap_s'])} s "
-                "(the gcs was starved of CPU or lost the links): its settle times are that uncertain"
+            rows.append(
+                (
+                    "view gap",
+                    f"{num(f['largest_view_gap_s'])} s in the gcs's view of the fleet (starved of CPU or lost "
+                    "links): its settle times are that uncertain",
+                )
             )
-    for kind, e in r["by_kind"].items():
-        lines.append(
-            f"  {kind:<13} {e['processes']:>3} process(es)  CPU {e['cpu_s']:8.1f} s  peak RSS {e['peak_rss_mb_max']:.0f} MB each, {e['peak_rss_mb_total']:.0f} MB in all"
-        )
-    lines.append(
-        f"  total CPU {r['total_cpu_s']} s over {r['wall_s']} s: {r['mean_cores']} cores on average, "
-        f"{r['coverage_cores']} cores while covering (all processes, from 5 s into coverage)"
-    )
     b = doc.get("processes", {}).get("bridges")
     if b:
-        lines.append(
-            f"  setpoints: median {b['setpoint_rate_hz_median']} Hz per vehicle (min {b['setpoint_rate_hz_min']}), "
-            f"{b['missed_pct']} % missed; neighbour state -> setpoint p50 {b['latency_ms_p50']} ms, p99 {b['latency_ms_p99']} ms "
-            f"from publication (p50 {b['reaction_ms_p50']} ms, p99 {b['reaction_ms_p99']} ms from arrival)"
-        )
+        rows += [
+            (
+                "setpoints",
+                f"median {b['setpoint_rate_hz_median']} Hz per vehicle (min {b['setpoint_rate_hz_min']}), "
+                f"{b['missed_pct']} % of ticks missed",
+            ),
+            (
+                "latency",
+                f"neighbour state -> setpoint p50 {b['latency_ms_p50']} ms, p99 {b['latency_ms_p99']} ms from "
+                f"publication (p50 {b['reaction_ms_p50']} ms, p99 {b['reaction_ms_p99']} ms from arrival)",
+            ),
+        ]
     sitl = doc.get("processes", {}).get("sitl")
     if sitl:
-        lines.append(
-            f"  sitl: {sitl['real_time_factor']}x real time over the run, {sitl['overruns']} overruns"
+        rows.append(
+            ("sitl", f"{sitl['real_time_factor']}x real time over the run, {sitl['overruns']} overruns")
         )
+    lines += [f"  {key:<12} {value}" for key, value in rows]
+    lines += ["", f"  {'process':<13} {'count':>5} {'CPU s':>9} {'peak RSS each':>14} {'in all':>9}"]
+    for kind, e in r["by_kind"].items():
+        lines.append(
+            f"  {kind:<13} {e['processes']:>5} {e['cpu_s']:>9.1f} {e['peak_rss_mb_max']:>11.0f} MB "
+            f"{e['peak_rss_mb_total']:>6.0f} MB"
+        )
+    lines.append(
+        f"  {'all':<13} {sum(e['processes'] for e in r['by_kind'].values()):>5} {r['total_cpu_s']:>9.1f} "
+        f"{'':>14} {'':>9}  over {r['wall_s']} s: {r['mean_cores']} cores on average, "
+        f"{r['coverage_cores']} while covering (from 5 s into coverage)"
+    )
     print("\n".join(lines), file=sys.stderr)

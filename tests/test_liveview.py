@@ -397,6 +397,11 @@ def test_gcs_up_serves_the_flight_live_obeys_services_and_its_log_replays(tmp_pa
         if proc.poll() is None:
             proc.terminate()
             proc.wait(60)
+    # the console: one line per bring-up stage, none per vehicle, and the summary's tables
+    text = log.read_text()
+    assert re.search(r"stage: arm: 9/9 in [0-9.]+ s", text) and re.search(r"takeoff: 9/9 at 10 m in", text)
+    assert "vehicle: 1: mode" not in text
+    assert re.search(r"process\s+count\s+CPU s", text) and re.search(r"\n  setpoints\s+median", text)
     assert hold == ("ok", {"ok": True, "phase": "hold"}) and held == "hold"
     assert resume == ("ok", {"ok": True, "phase": "coverage"})
     scenes = got.decoded("/scene/fleet")
