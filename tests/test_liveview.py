@@ -493,3 +493,46 @@ def test_the_shipped_layout_is_the_default_mission_s_and_reads_channels_the_log_
     assert len(last["agents"]) == 57 and last["max_error_m"] == max(a["error_m"] for a in last["agents"])
     for a in last["agents"][:5]:  # leaders: no weights
         assert a["weights"] == [] and a["desired_weights"] == []
+
+
+def test_the_view_over_tls_takes_wss_only(tmp_path: Path) -> None:
+    import ssl
+
+    import websockets
+
+    certs = tmp_path / "tls"
+    subprocess.run(
+        [
+            "bash",
+            str(REPO / "deploy" / "tls" / "make-certs.sh"),
+            str(certs),
+            "IP:127.0.0.1,DNS:localhost",
+            "gcs",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    view = LiveView(
+        Endpoint("127.0.0.1", 0), name="tls", tls_cert=certs / "router.pem", tls_key=certs / "router.key"
+    )
+
+    async def go() -> tuple[str, str]:
+        ctx = ssl.create_default_context(cafile=str(certs / "ca.pem"))
+        async with websockets.connect(view.url, subprotocols=["foxglove.sdk.v1"], ssl=ctx) as ws:
+            first = json.loads(await ws.recv())["op"]
+        try:
+            async with websockets.connect(
+                view.url.replace("wss://", "ws://"), subprotocols=["foxglove.sdk.v1"]
+            ):
+                plain = "accepted"
+        except (websockets.InvalidHandshake, OSError, EOFError):
+            plain = "refused"
+        return first, plain
+
+    try:
+        assert view.url.startswith("wss://")
+        assert asyncio.run(go()) == ("serverInfo", "refused")
+    finally:
+        view.close()
+    with pytest.raises(LiveViewError, match="both"):
+        LiveView(Endpoint("127.0.0.1", 0), name="half", tls_cert=certs / "router.pem")
