@@ -1,6 +1,7 @@
 """A small Foxglove WebSocket protocol client (``websockets``) for the tests: what a viewer does.
 
-It speaks the protocol as written (ws-protocol's spec, subprotocol ``foxglove.websocket.v1``):
+It speaks the protocol as written (ws-protocol's spec; it offers the subprotocols
+``foxglove.sdk.v1``, which the SDK's servers require, and the legacy ``foxglove.websocket.v1``):
 JSON text frames for ``serverInfo``, ``advertise``, ``subscribe``, ``advertiseServices``,
 ``serviceCallFailure``, ``playbackState``; binary frames for message data (opcode 1), time
 (opcode 2), service call responses (opcode 3) and, sent, service call requests (opcode 2).
