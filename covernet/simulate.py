@@ -68,6 +68,8 @@ def simulate(
     normalization: str = "weighted",
     shaping: ShapeLimits | None = VEHICLE,
     physics_rate_hz: float = PHYSICS_RATE_HZ,
+    on_tick: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
+    | None = None,
 ) -> Flight:
     """Fly the fleet in process, with no network.
 
@@ -91,6 +93,10 @@ def simulate(
             (held over the control period, the exact discretization at the control rate).
         physics_rate_hz: the rate the shaping and the loop are stepped at (a multiple of
             ``rate_hz``); only with shaping.
+        on_tick: called at every control tick ``k`` as it is computed, with ``(k, t_s,
+            positions (N, 3), setpoints (N, 3), weights (N_F, n+1), zone counts (N_F,),
+            zone states (N_F,))``: the rows the :class:`Flight` will hold (a live view streams
+            them). It must not keep the arrays past the call.
 
     Returns:
         The :class:`Flight`, ``T = duration * rate + 1`` samples.
@@ -141,6 +147,8 @@ def simulate(
         rec_w[k] = w
         rec_cnt[k] = count
         rec_state[k] = zstate
+        if on_tick is not None:
+            on_tick(k, k * dt, rec_pos[k], rec_set[k], rec_w[k], rec_cnt[k], rec_state[k])
         for _ in range(sub):
             if shaping is None:
                 target = setpoints

@@ -92,11 +92,13 @@ def fly(
     law_alone: bool = False,
     shaping: ShapeLimits | None = VEHICLE,
     progress: Callable[[float], None] | None = None,
+    on_tick: Callable[..., None] | None = None,
 ) -> Flight:
     """The dry run of the fleet file's mission on ``targets`` (what ``gcs simulate`` flies):
     its gains, rate, weight bound, regeneration, centroid form and separation (none with
     ``law_alone``: the paper's law as written), from the fleet's spawn positions, ``duration_s``
-    simulated seconds, on ArduCopter-shaped vehicles unless ``shaping`` says otherwise."""
+    simulated seconds, on ArduCopter-shaped vehicles unless ``shaping`` says otherwise;
+    ``on_tick`` as :func:`covernet.simulate.simulate`'s."""
     m = fleet.mission
     return simulate(
         fleet.network,
@@ -113,4 +115,5 @@ def fly(
         separation=None if law_alone else m.separation,
         normalization=m.centroid,
         shaping=shaping,
+        on_tick=on_tick,
     )

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from fleet.ids import parse_ids
 from gcs import plots, recorder, report
 from gcs.mission import fly, plan_for
 from gcs.progress import Progress
+from gcs.simstream import open_stream
 
 #: ``gcs simulate --vehicle-model``: the autopilot's target shaping of each.
 VEHICLE_MODELS = {"arducopter": VEHICLE, "paper": None}
@@ -86,14 +86,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     targets = fleet.targets(args.targets)
     result, plan_elapsed = make_plan(fleet, targets)
     m = fleet.mission
-    progress = Progress("dry run", enabled=not args.quiet)
-    flight = fly(
-        fleet,
-        targets,
-        args.duration_s,
-        shaping=VEHICLE_MODELS[args.vehicle_model],
-        progress=progress,
-    )
+    stream = None if args.foxglove is None else open_stream(args, fleet, result, targets)
+    progress = Progress("dry run", enabled=not args.quiet and stream is None)
+    try:
+        flight = fly(
+            fleet,
+            targets,
+            args.duration_s,
+            shaping=VEHICLE_MODELS[args.vehicle_model],
+            progress=progress,
+            on_tick=None if stream is None else stream.tick,
+        )
+        if stream is not None:
+            stream.end(flight)
+    except BaseException:
+        if stream is not None:
+            stream.close()
+        raise
     doc = report.simulate_document(
         fleet,
         result,
@@ -107,12 +116,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     report.write_json(doc, args.json)
     f = doc.flight
     progress.done(f"{f.duration_s:.1f} s of flight, {f.real_time_factor:.0f}x real time")
-    record = args.record
-    if record is None and args.foxglove is not None:
-        record = Path(tempfile.mkdtemp(prefix="covernet-simulate-")) / "dry-run.mcap"
-    if record is not None:
-        stats = recorder.record_dry_run(record, fleet, result, targets, flight)
-        if not args.quiet and args.record is not None:
+    if args.record is not None:
+        stats = recorder.record_dry_run(args.record, fleet, result, targets, flight)
+        if not args.quiet:
             print(
                 f"flight log: {stats['messages']} messages, {stats['bytes'] / 1e6:.2f} MB -> {args.record}",
                 file=sys.stderr,
@@ -142,10 +148,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
         if f.unsettled:
             print(unsettled_note(f.unsettled, f.duration_s), file=sys.stderr)
-    if args.foxglove is not None and record is not None:
-        from gcs.logserve import serve
-
-        return serve(record, args, "gcs simulate", quiet=args.quiet)
+    if stream is not None:
+        stream.serve_until_interrupted()
     return 0
 
 
@@ -258,7 +262,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=speed_arg,
         default=1.0,
         metavar="X",
-        help="with --foxglove: simulated seconds per wall second of the served dry run (default 1)",
+        help="with --foxglove: the dry run is streamed at this many simulated seconds per wall second, "
+        "or as fast as it is computed if that is slower (default 1)",
     )
     s.set_defaults(func=cmd_simulate)
 

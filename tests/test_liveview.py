@@ -536,3 +536,30 @@ def test_the_view_over_tls_takes_wss_only(tmp_path: Path) -> None:
         view.close()
     with pytest.raises(LiveViewError, match="both"):
         LiveView(Endpoint("127.0.0.1", 0), name="half", tls_cert=certs / "router.pem")
+
+
+def test_simulate_streams_the_dry_run_as_computed_with_the_log_s_scenes(tmp_path: Path, small_fleet) -> None:
+    record = tmp_path / "dry.mcap"
+    log = tmp_path / "simulate.log"
+    cmd = ["-m", "gcs", "simulate", "--fleet", str(small_fleet.path), "--duration-s", "3", "--json"]
+    cmd += [str(tmp_path / "sim.json"), "--record", str(record), "--foxglove", "127.0.0.1:0", "--speed", "10"]
+    with log.open("wb") as out:
+        proc = subprocess.Popen([sys.executable, *cmd], cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        url = _wait_for_line(log, r"live view on (ws://\S+)", proc, 60).group(1)
+        assert "waiting for a viewer" in _wait_for_line(log, r"waiting for a viewer.*", proc, 30).group(0)
+        seen = watch(url, 4.0)
+        _wait_for_line(log, r"the view stays up until Ctrl-C", proc, 60)
+        proc.send_signal(2)  # SIGINT: the view stops, and so does the command
+        assert proc.wait(30) == 0, log.read_text()[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    ticks = 3 * small_fleet.mission.setpoint_rate_hz + 1
+    assert seen.count("/agents/state") == 9 * ticks
+    in_file: dict[str, list[tuple[int, bytes]]] = {}
+    for e in LogScan(record):
+        in_file.setdefault(e.topic, []).append((e.log_time_ns, e.data))
+    for topic in ("/scene/fleet", "/tf", "/fleet/tracking", "/agents/coverage"):
+        assert seen.messages[topic] == in_file[topic], topic
