@@ -563,3 +563,35 @@ def test_simulate_streams_the_dry_run_as_computed_with_the_log_s_scenes(tmp_path
         in_file.setdefault(e.topic, []).append((e.log_time_ns, e.data))
     for topic in ("/scene/fleet", "/tf", "/fleet/tracking", "/agents/coverage"):
         assert seen.messages[topic] == in_file[topic], topic
+
+
+def test_a_log_cut_short_is_served_up_to_its_last_whole_chunk_with_a_warning(
+    tmp_path: Path, dry_log: Path
+) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = dry_log.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    whole, part = load_served(dry_log, progress=False), load_served(cut, progress=False)
+    assert part.warning is not None and "without its summary" in part.warning
+    assert 0 < len(part.times_ns) < len(whole.times_ns)
+    assert part.times_ns == whole.times_ns[: len(part.times_ns)]  # what it holds is the flight's start
+    assert part.range_ns[1] < whole.range_ns[1]
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(ValueError, match="empty file"):
+        load_served(empty, progress=False)
+
+
+def test_an_ipv6_loopback_view_is_reachable(dry_run) -> None:
+    if not socket.has_ipv6:
+        pytest.skip("no IPv6 on this host")
+    try:
+        view = LiveView(Endpoint("::1", 0), name="v6")
+    except LiveViewError as exc:
+        pytest.skip(f"::1 cannot be bound here: {exc}")
+    try:
+        assert view.url.startswith("ws://[::1]:")
+        view.advertise("/x", "test.X", b'{"type":"object"}')
+        assert watch(view.url, 1.0).server_info["name"] == "v6"
+    finally:
+        view.close()
