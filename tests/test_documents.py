@@ -5,6 +5,7 @@ from its Struct, decodes to that Struct, and encodes back to the very same bytes
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import jsonschema
@@ -248,7 +249,11 @@ def test_gcs_up_s_summary_is_its_schema_s_document(tmp_path: Path, capsys: pytes
     assert set(raw["resources"]["by_kind"]) == {"sitl", "gcs"} and raw["resources"]["coverage_cores"] == 1.25
     print_summary(doc)
     err = capsys.readouterr().err
-    assert "brake softer than the separation counts on" in err and "sitl: 0.97x real time" in err
+    assert "brake softer than the separation counts on" in err
+    # the summary's two tables: the flight's rows, then one row per process kind and the total
+    assert re.search(r"\n  sitl +0\.97x real time over the run, 2 overruns\n", err), err
+    assert re.search(r"\n  process +count +CPU s +peak RSS each +in all\n", err), err
+    assert re.search(r"\n  all +\d+ +[0-9.]+ .*cores on average, 1\.25 while covering", err), err
 
 
 def test_gcs_up_s_summary_before_coverage_has_an_empty_flight(tmp_path: Path) -> None:
