@@ -45,9 +45,11 @@ MAPS_DURATION_S = 60
 #: Follower layers of the live scaling table at real time (9, 21, 57 agents; at 165 the sitl
 #: falls to a few per cent of real time on 2 cores, see the large fleets).
 LIVE_LAYERS = (1, 2, 3)
-#: The large live fleets, slower than real time: (layers, speed factor, fleet file in deploy/);
-#: 489 and 1,461 agents over 400 m and 600 m squares (the default 100 m square is too small).
-LARGE = ((5, 0.1, "large-5-layers.toml"), (6, 0.05, "large-6-layers.toml"))
+#: The large live fleets, slower than real time: (layers, speed factor asked, fleet file in
+#: deploy/); 489 and 1,461 agents over 400 m and 600 m squares (the default 100 m square is too
+#: small). The factors asked are issue 18's goals, so the sitl's real-time factor measured is
+#: what the machine can do up to the goal (asked 0.1, it could never show 0.5).
+LARGE = ((5, 0.5, "large-5-layers.toml"), (6, 0.15, "large-6-layers.toml"))
 #: Simulated seconds of coverage before a large run gives up converging, and wall seconds
 #: before bench/run stops one.
 LARGE_MAX_COVERAGE_S = 90
