@@ -17,7 +17,7 @@ from covernet.targets import Targets
 from fleet.documents import Unsettled
 from fleet.fleetfile import Fleet, load
 from fleet.ids import parse_ids
-from gcs import plots, recorder, report
+from gcs import dryrunlog, plots, report
 from gcs.mission import fly, plan_for
 from gcs.progress import Progress
 from gcs.simstream import open_stream
@@ -117,7 +117,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     f = doc.flight
     progress.done(f"{f.duration_s:.1f} s of flight, {f.real_time_factor:.0f}x real time")
     if args.record is not None:
-        stats = recorder.record_dry_run(args.record, fleet, result, targets, flight)
+        stats = dryrunlog.record_dry_run(args.record, fleet, result, targets, flight)
         if not args.quiet:
             print(
                 f"flight log: {stats['messages']} messages, {stats['bytes'] / 1e6:.2f} MB -> {args.record}",

@@ -1,6 +1,6 @@
 """``gcs simulate --foxglove``: the dry run streamed to a live view tick by tick as it is
 computed, paced at ``--speed``, through the flight recorder's own writes
-(:class:`gcs.recorder.DryRunWriter`), so a viewer sees exactly what ``--record`` would hold.
+(:class:`gcs.dryrunlog.DryRunWriter`), so a viewer sees exactly what ``--record`` would hold.
 
 The stream waits for a viewer to subscribe before the first tick, then computes and sends each
 tick, sleeping where the computation runs ahead of ``--speed``. When the run is over the view
@@ -22,8 +22,9 @@ from covernet.simulate import Flight
 from covernet.targets import Targets
 from fleet.fleetfile import Fleet
 from gcs.console import on_signals
+from gcs.dryrunlog import DryRunWriter
 from gcs.liveview import LiveView, LiveViewError, open_live_view
-from gcs.recorder import DryRunWriter, FlightRecorder
+from gcs.recorder import FlightRecorder
 
 #: Once a viewer subscribed, a moment for its other subscriptions before the first tick, s.
 FIRST_VIEWER_GRACE_S = 0.5

@@ -27,6 +27,7 @@ from support import LIVE_FLIGHT, REPO, free_tcp_port, free_udp_base, write_fleet
 
 from fleet.fleetfile import load
 from gcs import foxglove as fx
+from gcs.dryrunlog import record_dry_run
 from gcs.liveview import (
     LATCHED_TOPICS,
     SERVICE_VERBS,
@@ -39,7 +40,6 @@ from gcs.liveview import (
 from gcs.logread import LogScan
 from gcs.logserve import LogPlayer, load_served
 from gcs.mission import fly, plan_for
-from gcs.recorder import record_dry_run
 
 FOXGLOVE_SCHEMAS = {name: json.loads(fx.schema_bytes(name)) for name in fx.FOXGLOVE_SCHEMAS}
 

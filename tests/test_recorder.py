@@ -23,9 +23,10 @@ from covernet.simulate import simulate
 from fleet.codecs import AgentState, Coverage, Mission
 from fleet.fleetfile import Fleet, load
 from gcs import foxglove
+from gcs.dryrunlog import record_dry_run
 from gcs.logread import LogScan
 from gcs.offline import make_plan
-from gcs.recorder import FLEET_METADATA, FlightRecorder, dry_run_mission, plan_message, record_dry_run
+from gcs.recorder import FLEET_METADATA, FlightRecorder, dry_run_mission, plan_message
 
 SCHEMA_DIR = REPO / "gcs" / "schemas"
 
