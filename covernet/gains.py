@@ -49,9 +49,13 @@ def check_hurwitz(k: np.ndarray) -> None:
     k1, k2, k3, k4 = k
     if (k <= 0).any():
         raise GainError(f"gains {k.tolist()} are not Hurwitz: every k must be > 0")
-    if k1 * k2 <= k3:
+    with np.errstate(over="ignore"):
+        second, third, bound = k1 * k2, k1 * k2 * k3, k3**2 + k1**2 * k4
+    if not np.isfinite([second, third, bound]).all():
+        raise GainError(f"gains {k.tolist()} are too large to check: the Hurwitz test overflows")
+    if second <= k3:
         raise GainError(f"gains {k.tolist()} are not Hurwitz: k1*k2 must exceed k3")
-    if k1 * k2 * k3 <= k3**2 + k1**2 * k4:
+    if third <= bound:
         raise GainError(f"gains {k.tolist()} are not Hurwitz: k1*k2*k3 must exceed k3^2 + k1^2*k4")
 
 

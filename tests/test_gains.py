@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -169,3 +171,13 @@ def test_discrete_poles_are_exp_of_continuous_poles() -> None:
 def test_discretize_rejects_bad_steps(dt: float) -> None:
     with pytest.raises(ValueError):
         discretize(gains_from_poles([-2.0] * 4), dt)
+
+
+@pytest.mark.parametrize(
+    "k", [(1e200, 1e200, 1e200, 1e200), (1e160, 1e160, 1.0, 1.0), (1e160, 1.0, 1.0, 1e100)]
+)
+def test_gains_too_large_to_check_are_refused_without_a_warning(k: tuple) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning: overflow
+        with pytest.raises(GainError, match="too large to check"):
+            check_hurwitz(np.array(k))
