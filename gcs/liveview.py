@@ -42,6 +42,9 @@ DEFAULT_BACKLOG = 4096
 LATCHED_TOPICS = frozenset(
     {"/mission", "/ground_truth/plan", "/ground_truth/targets", "/scene/mission", "/scene/ground_truth"}
 )
+#: Once a viewer subscribed, how long a player waits for its other subscriptions before it
+#: sends anything (a served log, a streamed dry run), wall seconds.
+FIRST_VIEWER_GRACE_S = 0.5
 #: The operator commands served as Foxglove services.
 SERVICE_VERBS = ("hold", "resume", "land", "rtl")
 #: The channel of the ground station's status document (``gcs status --json``), live only.

@@ -20,13 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.liveview import LATCHED_TOPICS, LiveView, LiveViewError, open_live_view
+from gcs.liveview import FIRST_VIEWER_GRACE_S, LATCHED_TOPICS, LiveView, LiveViewError, open_live_view
 
 log = logging.getLogger(__name__)
 
-#: How long the player waits after the first subscription before it plays (the viewer's other
-#: subscriptions arrive in that time), wall seconds.
-FIRST_VIEWER_GRACE_S = 0.5
 #: The longest sleep between two messages, so that requests are answered promptly.
 MAX_SLEEP_S = 0.1
 #: How often the player tells the viewers the log time while it plays, log-time ns.

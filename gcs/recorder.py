@@ -91,6 +91,8 @@ LOCATION_INTERVAL_NS = 500_000_000
 STATIC_REPEAT_NS = 10_000_000_000
 
 _GROUND_TRUTH_META = {"ground_truth": "true", "known_to_agents": "false"}
+_PLAN_META = {**_GROUND_TRUTH_META, "csv_rows": "agents"}
+_TARGETS_META = {**_GROUND_TRUTH_META, "csv_rows": "targets"}
 _WARNING_KINDS = ("failsafe", "stale", "link-lost", "error", "abort", "timeout")
 
 
@@ -195,14 +197,14 @@ class FlightRecorder:
                 "covernet.Plan",
                 t_ns,
                 plan_message(plan).encode(),
-                {**_GROUND_TRUTH_META, "csv_rows": "agents"},
+                _PLAN_META,
             )
             self._write(
                 "/ground_truth/targets",
                 "covernet.Targets",
                 t_ns,
                 targets_document(targets).encode(),
-                {**_GROUND_TRUTH_META, "csv_rows": "targets"},
+                _TARGETS_META,
             )
             self._static["/scene/ground_truth"] = ground_truth_scene(t_ns, plan, targets)
             self._write(
@@ -384,18 +386,17 @@ class FlightRecorder:
     def _advertise_live(self, live: LiveView) -> None:
         """Advertise the flight's channels before its first message, so a viewer that connects
         early subscribes to them all (the MAVLink ones come as their types are first seen)."""
-        gt = _GROUND_TRUTH_META
         fixed = [
             ("/mission", "covernet.Mission", None),
-            ("/ground_truth/plan", "covernet.Plan", {**gt, "csv_rows": "agents"}),
-            ("/ground_truth/targets", "covernet.Targets", {**gt, "csv_rows": "targets"}),
+            ("/ground_truth/plan", "covernet.Plan", _PLAN_META),
+            ("/ground_truth/targets", "covernet.Targets", _TARGETS_META),
             ("/agents/state", "covernet.AgentState", None),
             ("/agents/coverage", "covernet.Coverage", None),
             ("/events", "covernet.Event", None),
             ("/log", fx.LOG, None),
             ("/scene/fleet", fx.SCENE_UPDATE, None),
             ("/scene/mission", fx.SCENE_UPDATE, None),
-            ("/scene/ground_truth", fx.SCENE_UPDATE, gt),
+            ("/scene/ground_truth", fx.SCENE_UPDATE, _GROUND_TRUTH_META),
             ("/tf", fx.FRAME_TRANSFORMS, _ROWS_TF),
             (TRACKING_TOPIC, "covernet.Tracking", None),
         ]

@@ -23,11 +23,8 @@ from covernet.targets import Targets
 from fleet.fleetfile import Fleet
 from gcs.console import on_signals
 from gcs.dryrunlog import DryRunWriter
-from gcs.liveview import LiveView, LiveViewError, open_live_view
+from gcs.liveview import FIRST_VIEWER_GRACE_S, LiveView, LiveViewError, open_live_view
 from gcs.recorder import FlightRecorder
-
-#: Once a viewer subscribed, a moment for its other subscriptions before the first tick, s.
-FIRST_VIEWER_GRACE_S = 0.5
 
 
 class DryRunStream:
